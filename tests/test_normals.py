@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import MESHES
-from multimorph.blend import normals as Nm
+from multimorph.mesh import normals as Nm
 from multimorph.errors import MultimorphError
 from multimorph.mesh.io import read
 from multimorph.samples import make

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import MeshTopologyError, MultimorphError
 from .methods import METHODS, RigidBlender, blend_linear, describe, linear_coefficients
-from .normals import corner_normals
+from ..mesh.normals import corner_normals
 from .weights import coefficients
 
 

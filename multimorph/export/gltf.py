@@ -144,7 +144,7 @@ def export_gltf(
     progress: None, True (tqdm) or callable(done, total) over baked frames. Returns a summary."""
     from ..animate.play import blender, check_keys
     from ..mesh.io import atomic_open
-    from ..render.raster import CreaseNormals
+    from ..mesh.normals import CreaseNormals
     from ..render.video import _Progress
 
     path = Path(path)

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MultimorphError
+from ..mesh.normals import CreaseNormals, corner_normals, face_normals  # noqa: F401 (multimorph.render re-exports face_normals)
 
 FOV_Y = 30.0  # degrees
 MARGIN = 0.05  # fraction of the image kept free around the framed mesh
@@ -197,133 +198,6 @@ def camera(points, view=DEFAULT_VIEW, size=(1280, 720), fit: str = "tight", _par
 
 
 # --- normals -----------------------------------------------------------------------------------
-
-
-def face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(m, 3) unit normals of faces F (m, 3) over vertices V (n, 3); zero for degenerate faces."""
-    T = V[F]
-    n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-
-
-def corner_normals(V: np.ndarray, F: np.ndarray, crease: float = 30.0) -> np.ndarray:
-    """(m, 3, 3) crease-angle normal of every face corner (multimorph.blend.normals)."""
-    from ..blend.normals import corner_normals as crease_normals
-
-    return crease_normals(V, F, crease)
-
-
-def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Concatenated aranges [starts[i], starts[i] + counts[i]), as one index array."""
-    ends = np.cumsum(counts)
-    return np.repeat(starts - ends + counts, counts) + np.arange(int(ends[-1]) if len(ends) else 0)
-
-
-class CreaseNormals:
-    """multimorph.blend.normals.corner_normals (angle-weighted, crease-angle) for one
-    connectivity F (m, 3) and many positions V: what depends on F alone is found once here.
-
-    A frame first takes every vertex's angle-weighted normal. Where all faces at a vertex lie
-    within half the crease angle of it, any two of them lie within the crease angle, so every
-    corner there averages all of them: the vertex normal is the answer. Only at the other
-    vertices (creases, sharp or noisy spots) are the faces tested pair by pair, as
-    corner_normals does, through one sparse product over their corners. The results agree with
-    corner_normals to float32 precision.
-
-    Call with V (n, 3) -> (m, 3, 3) float32."""
-
-    def __init__(self, F: np.ndarray, crease: float = 30.0):
-        F = np.ascontiguousarray(F, dtype=np.int64)
-        m = len(F)
-        self.F, self.m, self.crease = F, m, float(crease)
-        self._cos = np.cos(np.radians(self.crease)) - 1e-12  # the slack corner_normals uses
-        self._cos_half = np.cos(np.radians(self.crease) / 2) + 1e-9  # rounding never lets a pair through
-        self._vert = vert = F.reshape(-1)
-        self._order = order = np.argsort(vert, kind="stable")  # corners grouped by vertex
-        self._start = start = np.searchsorted(vert[order], np.arange(int(vert.max()) + 2))
-        self._deg = deg = np.diff(start)
-        self.n = len(deg)
-        # pairwise machinery: one row per corner (vertex-grouped order), one entry for every
-        # corner (i, j) of the same vertex group (local positions), rows already in order
-        sq = deg * deg
-        self._entry_start = np.concatenate([[0], np.cumsum(sq)])
-        vertex = np.repeat(np.arange(len(deg)), sq)
-        d = deg[vertex]
-        k = np.arange(int(sq.sum())) - np.repeat(self._entry_start[:-1], sq)
-        i, j = k // d, k % d
-        first = start[vertex]
-        self._indices = order[first + j].astype(np.int32)
-        # each unordered pair i < j once: two faces meeting at a vertex are tested once there
-        self._pair_start = first_pair = np.concatenate([[0], np.cumsum(deg * (deg - 1) // 2)])
-        a, b = np.minimum(i, j), np.maximum(i, j)
-        slot = first_pair[vertex] + a * d - a * (a + 1) // 2 + (b - a - 1)
-        self._n_pairs = n_pairs = int(first_pair[-1])
-        self._pair = np.where(i == j, n_pairs, slot).astype(np.intp)  # n_pairs: an always-true slot
-        upper = i < j
-        self._fa = np.empty(n_pairs, dtype=np.intp)
-        self._fb = np.empty(n_pairs, dtype=np.intp)
-        self._fa[slot[upper]] = order[(first + i)[upper]] // 3
-        self._fb[slot[upper]] = order[(first + j)[upper]] // 3
-        self._own = (order[first + i] // 3).astype(np.intp)  # the face of each entry's row corner
-        import scipy.sparse as sp
-
-        # (n x 3m) sums corner values into their vertices (one sparse product, not 3 bincounts)
-        self._gather_t = sp.csr_matrix(
-            (np.ones(3 * m), order.astype(np.int32), start.astype(np.int32)), shape=(self.n, 3 * m)
-        )
-
-    def __call__(self, V: np.ndarray) -> np.ndarray:
-        """(m, 3, 3) float32 corner normals of positions V (n, 3)."""
-        Vt = np.ascontiguousarray(np.asarray(V, dtype=np.float64).T)  # components apart: (3, n)
-        p0, p1, p2 = (np.take(Vt, self.F[:, k], axis=1) for k in range(3))  # (3, m) each
-        e0, e1, e2 = p1 - p0, p2 - p1, p0 - p2
-        # the face's cross product e2 x e0 (= (p1 - p0) x (p2 - p0)), its length, its unit normal
-        c = np.stack([e2[1] * e0[2] - e2[2] * e0[1], e2[2] * e0[0] - e2[0] * e0[2], e2[0] * e0[1] - e2[1] * e0[0]])
-        length = np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
-        ok = length > 0
-        N = c / np.where(ok, length, 1.0)
-
-        def dot(a, b):
-            return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-        # the angle at each corner, atan2(|u x v|, u . v): |u x v| is the same at all three corners
-        W = np.arctan2(length, -np.stack([dot(e0, e2), dot(e1, e0), dot(e2, e1)]))  # (3, m)
-        W[:, ~ok] = 0.0  # a degenerate face has no normal to give
-        Nc = np.repeat(N.T, 3, axis=0)  # (3m, 3): the face normal at corner 3f + k
-        Y = W.T.reshape(-1, 1) * Nc
-        vsum = self._gather_t @ Y  # (n, 3): each vertex's angle-weighted sum of face normals
-        vlen = np.sqrt(np.einsum("ij,ij->i", vsum, vsum))
-        vnorm = vsum / np.where(vlen > 0, vlen, 1.0)[:, None]
-        out = np.take(vnorm, self._vert, axis=0)  # (3m, 3): right wherever the vertex is smooth
-        # a degenerate face's corner averages every face at its vertex: the vertex normal too
-        good = (np.einsum("ij,ij->i", Nc, out) >= self._cos_half) | ~np.repeat(ok, 3)
-        rough = np.flatnonzero(np.bincount(self._vert, weights=~good, minlength=self.n) > 0)
-        if len(rough):
-            self._pairwise(rough, N, ok, Y, out)
-        return out.astype(np.float32).reshape(self.m, 3, 3)
-
-    def _pairwise(self, rough, N, ok, Y, out):
-        """corner_normals' rule at the vertices `rough`: each corner averages the faces at its
-        vertex within the crease angle of its own face. Writes their corners' rows of out."""
-        import scipy.sparse as sp
-
-        deg = self._deg[rough]
-        pairs = _ranges(self._pair_start[rough], deg * (deg - 1) // 2)
-        near = np.ones(self._n_pairs + 1, dtype=bool)
-        fa, fb = self._fa[pairs], self._fb[pairs]
-        near[pairs] = N[0, fa] * N[0, fb] + N[1, fa] * N[1, fb] + N[2, fa] * N[2, fb] >= self._cos
-        entries = _ranges(self._entry_start[rough], deg * deg)
-        data = near[self._pair[entries]]
-        if not ok.all():
-            data |= ~ok[self._own[entries]]
-        per_row = np.repeat(deg, deg)
-        indptr = np.concatenate([[0], np.cumsum(per_row)])
-        S = sp.csr_matrix((data.astype(np.float64), self._indices[entries], indptr), shape=(len(per_row), 3 * self.m))
-        grouped = S @ Y
-        length = np.sqrt(np.einsum("ij,ij->i", grouped, grouped))
-        grouped /= np.where(length > 0, length, 1.0)[:, None]
-        out[self._order[_ranges(self._start[rough], deg)]] = grouped
 
 
 def _corner_normals_from(normals, V, F, crease):
