@@ -104,13 +104,39 @@ def atomic_open(path):
         raise
 
 
-def write(path, V, F) -> None:
-    """Write a triangle mesh in the format its extension names. V (n, 3), F (m, 3)."""
+def check_normals(normals, F, name="mesh") -> np.ndarray:
+    """Corner normals as float64 (m, 3, 3) for faces F (m, 3): one finite vector per face corner,
+    normals[f, k] at corner k of face f (multimorph.mesh.normals.corner_normals)."""
+    N = np.asarray(normals, dtype=np.float64)
+    if N.shape != (len(F), 3, 3):
+        raise MeshFormatError(
+            f"{name}: normals of shape {N.shape} do not fit the {len(F)} faces; give one per face corner, ({len(F)}, 3, 3)"
+        )
+    if not np.isfinite(N).all():
+        raise MeshFormatError(f"{name}: {int((~np.isfinite(N).all(axis=2)).sum())} corner normals are NaN or infinite")
+    return N
+
+
+def write(path, V, F, normals=None) -> None:
+    """Write a triangle mesh in the format its extension names. V (n, 3), F (m, 3); normals
+    (m, 3, 3), optional, one per face corner (multimorph.mesh.normals.corner_normals).
+
+    Normals go where the format has a place for them (formats/__init__.py): OBJ and VRML index
+    them and keep the vertices as they are; PLY and glTF hold one normal per vertex, so there a
+    vertex is split into one copy per distinct normal around it (and unused vertices dropped):
+    the file reads back with more vertices, coincident ones along creases (weld them with
+    multimorph.mesh.repair, or write without normals, for a mesh to process further). OFF, STL
+    and .tri/.par have no place for them and are written without."""
     path = Path(path)
     fmt = _format_for(path)
     V, F = validate(V, F, path)
+    if normals is not None:
+        normals = check_normals(normals, F, path)
     try:
         with atomic_open(path) as f:
-            fmt.write(f, V, F)
+            if normals is None or fmt.normals is None:
+                fmt.write(f, V, F)
+            else:
+                fmt.write(f, V, F, normals=normals)
     except OSError as exc:
         raise MeshFormatError(f"{path}: cannot be written ({exc.strerror or exc})") from None

@@ -10,7 +10,9 @@ Buffers are read only from data: URIs, the GLB binary chunk, or files inside the
 .gltf: absolute paths, "..", and URL schemes are refused, as is any access outside a buffer.
 
 The writer emits one file: GLB for `.glb`, or JSON with the buffer as a base64 data: URI for `.gltf`;
-POSITION is float32 (with min/max), indices uint32.
+POSITION is float32 (with min/max), indices uint32. Given corner normals, a float32 NORMAL
+attribute too; glTF has one normal per vertex, so vertices are split where their corners' normals
+differ, and the file reads back with those extra, coincident vertices (NORMAL is not read).
 """
 
 from __future__ import annotations
@@ -26,9 +28,11 @@ from urllib.parse import unquote
 import numpy as np
 
 from ...errors import MeshFormatError
+from ..normals import split_vertices
 from .polygons import fan_triangulate, strip_triangles
 
 EXTENSIONS = (".gltf", ".glb")  # registered with their writers in formats/__init__.py
+NORMALS = "per vertex"  # see formats/__init__.py
 
 _GLB_MAGIC = b"glTF"
 _CHUNK_JSON = 0x4E4F534A
@@ -360,14 +364,34 @@ def _read(path: Path):
     return np.concatenate(Vs), np.concatenate(Fs)
 
 
-def _pack(V, F, uri: str | None):
-    """The JSON document (dict) and binary buffer of one mesh."""
+def _pack(V, F, uri: str | None, normals=None):
+    """The JSON document (dict) and binary buffer of one mesh; with corner normals (m, 3, 3) the
+    vertices are split where their normals differ and carry a NORMAL attribute."""
+    N = None
+    if normals is not None:
+        V, F, N, _ = split_vertices(V, F, normals)
+        length = np.linalg.norm(N, axis=1, keepdims=True)
+        # glTF requires unit normals; a corner with none (all its faces degenerate) gets +z
+        N = np.where(length > 0, N / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
     P = np.ascontiguousarray(V, dtype="<f4")
     I = np.ascontiguousarray(F, dtype="<u4")
     if len(F) and int(np.asarray(F).max()) > np.iinfo(np.uint32).max:
         raise MeshFormatError("mesh: too many vertices for 32-bit glTF indices")
-    pos_bytes, idx_bytes = P.tobytes(), I.tobytes()
-    blob = pos_bytes + idx_bytes
+    views = [P.tobytes(), I.tobytes()]
+    attributes = {"POSITION": 0}
+    accessors = [
+        {"bufferView": 0, "componentType": 5126, "count": len(P), "type": "VEC3",
+         "min": P.min(axis=0).tolist(), "max": P.max(axis=0).tolist()},
+        {"bufferView": 1, "componentType": 5125, "count": I.size, "type": "SCALAR"},
+    ]
+    targets = [34962, 34963]
+    if N is not None:
+        views.append(np.ascontiguousarray(N, dtype="<f4").tobytes())
+        attributes["NORMAL"] = 2
+        accessors.append({"bufferView": 2, "componentType": 5126, "count": len(N), "type": "VEC3"})
+        targets.append(34962)
+    offsets = np.cumsum([0] + [len(b) for b in views])  # every view's length is a multiple of 4
+    blob = b"".join(views)
     buffer = {"byteLength": len(blob)}
     if uri is not None:
         buffer["uri"] = uri + base64.b64encode(blob).decode("ascii")
@@ -376,28 +400,25 @@ def _pack(V, F, uri: str | None):
         "scene": 0,
         "scenes": [{"nodes": [0]}],
         "nodes": [{"mesh": 0}],
-        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "mode": _TRIANGLES}]}],
-        "accessors": [
-            {"bufferView": 0, "componentType": 5126, "count": len(P), "type": "VEC3",
-             "min": P.min(axis=0).tolist(), "max": P.max(axis=0).tolist()},
-            {"bufferView": 1, "componentType": 5125, "count": I.size, "type": "SCALAR"},
-        ],
+        "meshes": [{"primitives": [{"attributes": attributes, "indices": 1, "mode": _TRIANGLES}]}],
+        "accessors": accessors,
         "bufferViews": [
-            {"buffer": 0, "byteOffset": 0, "byteLength": len(pos_bytes), "target": 34962},
-            {"buffer": 0, "byteOffset": len(pos_bytes), "byteLength": len(idx_bytes), "target": 34963},
+            {"buffer": 0, "byteOffset": int(o), "byteLength": len(b), "target": t}
+            for o, b, t in zip(offsets, views, targets)
         ],
         "buffers": [buffer],
     }
     return doc, blob
 
 
-def write(f, V, F, binary: bool):
-    """Write one mesh: GLB if `binary`, else glTF JSON with the buffer embedded as a data: URI."""
+def write(f, V, F, binary: bool, normals=None):
+    """Write one mesh: GLB if `binary`, else glTF JSON with the buffer embedded as a data: URI.
+    With corner normals (m, 3, 3) the vertices are split to carry them (see _pack)."""
     if not binary:
-        doc, _ = _pack(V, F, "data:application/octet-stream;base64,")
+        doc, _ = _pack(V, F, "data:application/octet-stream;base64,", normals)
         f.write(json.dumps(doc, separators=(",", ":")).encode("utf-8"))
         return
-    doc, blob = _pack(V, F, None)
+    doc, blob = _pack(V, F, None, normals)
     text = json.dumps(doc, separators=(",", ":")).encode("utf-8")
     text += b" " * (-len(text) % 4)  # chunks are 4-byte aligned: JSON pads with spaces, BIN with zeros
     blob += b"\0" * (-len(blob) % 4)

@@ -5,6 +5,8 @@ is vertex 1, whatever its texture index). Polygons are fan-triangulated; negativ
 indices are resolved against the vertices read so far. Extra `v` components (w, or r g b colours)
 are ignored, as are all other statements (vt, vn, g, o, s, usemtl, ...).
 
+The writer writes `v` and `f` lines, and given corner normals also `vn` lines with `f v//vn` corners.
+
 Reading is vectorized over the whole file: lines are located with numpy, the `v` lines are parsed
 by one `np.fromstring` call and the face corners by a vectorized digit parser. Anything the fast
 path does not expect (a malformed line, indented statements, line continuations) sends the file
@@ -21,9 +23,11 @@ import warnings
 import numpy as np
 
 from ...errors import MeshFormatError
+from ..normals import indexed_normals
 from .polygons import fan_triangulate
 
 EXTENSIONS = (".obj",)
+NORMALS = "indexed"  # see formats/__init__.py
 
 # Whitespace as C's isspace() sees it, which is also what np.fromstring(sep=" ") skips.
 WS = np.zeros(256, dtype=bool)
@@ -307,7 +311,15 @@ def read(path):
         return _read_careful(data, path)
 
 
-def write(f, V, F):
-    """Write V (n, 3) and F (m, 3) as OBJ; %.17g keeps every float64 exactly."""
+def write(f, V, F, normals=None):
+    """Write V (n, 3) and F (m, 3) as OBJ; %.17g keeps every float64 exactly. With corner normals
+    (m, 3, 3), their distinct values are `vn` lines and each corner is `v//vn`: the vertices are
+    written as they are, so the file reads back with the same V and F."""
     f.write((("v %.17g %.17g %.17g\n" * len(V)) % tuple(V.ravel().tolist())).encode())
-    f.write((("f %d %d %d\n" * len(F)) % tuple((F + 1).ravel().tolist())).encode())
+    if normals is None:
+        f.write((("f %d %d %d\n" * len(F)) % tuple((F + 1).ravel().tolist())).encode())
+        return
+    U, FN = indexed_normals(normals)
+    f.write((("vn %.17g %.17g %.17g\n" * len(U)) % tuple(U.ravel().tolist())).encode())
+    corners = np.stack([F + 1, FN + 1], axis=2)  # (m, 3, 2): vertex and normal of each corner
+    f.write((("f %d//%d %d//%d %d//%d\n" * len(F)) % tuple(corners.ravel().tolist())).encode())

@@ -10,7 +10,9 @@ all-triangle file costs one `frombuffer`; when list lengths change every few row
 locates the rows and numpy gathers their values.
 
 The writer emits binary little-endian with `double` coordinates (exact round trips) and
-`uchar` count + `int` indices.
+`uchar` count + `int` indices. Given corner normals it adds `double nx ny nz` to each vertex; PLY
+has one normal per vertex, so vertices are split where their corners' normals differ (a cube's
+8 corners become 24 vertices) and the file reads back with those extra, coincident vertices.
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ from typing import NamedTuple
 import numpy as np
 
 from ...errors import MeshFormatError
+from ..normals import split_vertices
 from .polygons import fan_triangulate, strip_triangles
 
 EXTENSIONS = (".ply",)
+NORMALS = "per vertex"  # see formats/__init__.py
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -464,14 +468,23 @@ def _read(path, data):
     return V, np.concatenate(tris) if tris else np.empty((0, 3), dtype=np.int64)
 
 
-def write(f, V, F):
-    V = np.asarray(V)
+def write(f, V, F, normals=None):
+    """Write V (n, 3) and F (m, 3) as binary little-endian PLY with double coordinates. With corner
+    normals (m, 3, 3), each vertex carries nx ny nz: a vertex is split into one copy per distinct
+    normal around it (multimorph.mesh.normals.split_vertices) and unused vertices are dropped, so
+    the file then holds more vertices than V, coincident ones at creases."""
+    V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F)
+    props = "property double x\nproperty double y\nproperty double z\n"
+    if normals is not None:
+        V, F, N, _ = split_vertices(V, F, normals)
+        V = np.hstack([V, N])  # rows x y z nx ny nz
+        props += "property double nx\nproperty double ny\nproperty double nz\n"
     if len(V) > np.iinfo(np.int32).max:
         raise MeshFormatError(f"mesh: {len(V)} vertices do not fit the 32-bit indices of a PLY file")
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment written by multimorph\n"
-        f"element vertex {len(V)}\nproperty double x\nproperty double y\nproperty double z\n"
+        f"element vertex {len(V)}\n{props}"
         f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
     faces = np.empty(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])

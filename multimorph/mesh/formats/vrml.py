@@ -13,7 +13,8 @@ Number arrays (`[ ... ]` starting with a number) are converted in one numpy call
 cost little Python work. A transform with a negative determinant mirrors; its faces are flipped
 to stay counter-clockwise.
 
-The writer emits one Shape with an IndexedFaceSet, coordinates with %.17g (exact round trips).
+The writer emits one Shape with an IndexedFaceSet, coordinates with %.17g (exact round trips);
+given corner normals, also a Normal node with a normalIndex (normals are not read back).
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ import zlib
 import numpy as np
 
 from ...errors import MeshFormatError
+from ..normals import indexed_normals
 
 EXTENSIONS = (".wrl",)
+NORMALS = "indexed"  # see formats/__init__.py
 
 _STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
 _TOKEN = re.compile(r'[\s,]*(?:("(?:[^"\\]|\\.)*")|([{}\[\]])|([^\s,{}\[\]"]+))')
@@ -473,16 +476,28 @@ def read(path):
     return np.concatenate(collector.V), np.concatenate(collector.F)
 
 
-def write(f, V, F):
+def write(f, V, F, normals=None):
+    """Write V (n, 3) and F (m, 3) as one VRML 97 IndexedFaceSet, coordinates with %.17g. With
+    corner normals (m, 3, 3): a Normal node of their distinct values and a normalIndex per corner
+    (normalPerVertex TRUE); the coordinates stay as they are."""
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     # one %-format over the whole array runs the conversion loop in C
     points = ("      %.17g %.17g %.17g,\n" * len(V)) % tuple(V.ravel().tolist())
     faces = ("      %d, %d, %d, -1,\n" * len(F)) % tuple(F.ravel().tolist())
+    extra = ""
+    if normals is not None:
+        U, FN = indexed_normals(normals)
+        vectors = ("      %.17g %.17g %.17g,\n" * len(U)) % tuple(U.ravel().tolist())
+        index = ("      %d, %d, %d, -1,\n" * len(FN)) % tuple(FN.ravel().tolist())
+        extra = (
+            f"    normal Normal {{\n      vector [\n{vectors}      ]\n    }}\n"
+            f"    normalIndex [\n{index}    ]\n    normalPerVertex TRUE\n"
+        )
     f.write(
         (
             "#VRML V2.0 utf8\n# written by multimorph\n"
             "Shape {\n  geometry IndexedFaceSet {\n    coord Coordinate {\n      point [\n"
-            f"{points}      ]\n    }}\n    coordIndex [\n{faces}    ]\n  }}\n}}\n"
+            f"{points}      ]\n    }}\n    coordIndex [\n{faces}    ]\n{extra}  }}\n}}\n"
         ).encode("ascii")
     )
