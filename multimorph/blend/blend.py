@@ -9,8 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import MeshTopologyError, MultimorphError
-from .methods import METHODS, RigidBlender, blend_linear, describe, linear_coefficients
+from ..mesh.io import write
 from ..mesh.normals import corner_normals
+from .methods import METHODS, RigidBlender, blend_linear, describe, linear_coefficients
 from .weights import coefficients
 
 
@@ -110,10 +111,13 @@ def blend_command(
     use_base_weight=False,
     crease=30.0,
     blender: Blender | None = None,
+    output=None,
 ) -> BlendResult:
     """Everything `multimorph blend` does after reading its inputs. shapes: a MorphSet (or a
     Blender); exactly one of weights ("w1,...,wN", percentages allowed) or point ("x,y" for the
-    N-gon with `coords` wachspress | mean-value, "x,y,z" for the tetrahedron of 4 shapes)."""
+    N-gon with `coords` wachspress | mean-value, "x,y,z" for the tetrahedron of 4 shapes).
+    output: a mesh file to write the result to, with its crease-angle normals where the format
+    stores normals (multimorph.mesh.io.write)."""
     b = blender if blender is not None else (shapes if isinstance(shapes, Blender) else Blender(shapes))
     N = len(b)
     if N < 1:
@@ -125,4 +129,7 @@ def blend_command(
     if method == "rigid":
         info["solver"] = b.rigid.solver
     info.update(vertices=int(len(V)), faces=int(len(b.F)), crease_deg=float(crease))
+    if output is not None:
+        write(output, V, b.F, normals=normals)
+        info["output"] = str(output)
     return BlendResult(V=V, F=b.F, normals=normals, info=info)
