@@ -191,6 +191,16 @@ def _cmd_export(args):
     return 0
 
 
+def _cmd_serve(args):
+    from .server import serve
+
+    if not args.max_upload_mb > 0:
+        raise MultimorphError(f"--max-upload-mb {args.max_upload_mb:g}: give a positive number of megabytes")
+    serve(args.meshes, host=args.host, port=args.port, data_dir=args.data_dir,
+          max_upload=int(args.max_upload_mb * 2**20), open_browser=args.open)
+    return 0
+
+
 def _add_set_options(p, correspond=True):
     """INPUT... and the options that make raw meshes compatible."""
     from .correspond.align import DEFAULT_MODE, MODES
@@ -315,6 +325,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_blend_options(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_cmd_export)
+
+    p = sub.add_parser("serve", help="run the web app on this machine and print its address")
+    p.add_argument("meshes", nargs="*", metavar="MESH", help="closed genus-0 meshes to add to the session first")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 picks a free one)")
+    p.add_argument("--data-dir", default=None, metavar="DIR",
+                   help="session folder (default $XDG_DATA_HOME/multimorph/session or ~/.local/share/multimorph/session)")
+    p.add_argument("--max-upload-mb", type=float, default=200.0, metavar="MB", help="largest upload (default 200)")
+    p.add_argument("--open", action="store_true", help="open the page in the web browser")
+    p.set_defaults(run=_cmd_serve)
     return parser
 
 
