@@ -1,0 +1,1030 @@
+// The page: wires the controls to the session state (state.ts), the server (api.ts), the 3D view
+// (viewer.ts) and the weight pickers (ngon.ts, tetra.ts, keys.ts). One render function per part of
+// the page; every change goes through `changed()`, which redraws and saves.
+import "./style.css";
+import * as api from "./api";
+import type { Compatible, Shape, State } from "./api";
+import { INTERPOLATIONS, addKey, fmtTime, weightsAt, type Interpolation } from "./keys";
+import { PolygonPicker } from "./ngon";
+import { defaults, restore, type Mode, type UiState } from "./state";
+import { TetraPicker } from "./tetra";
+import { Viewer } from "./viewer";
+import { linearCoefficients, polygonPoint, wachspress, type Method } from "./weights";
+
+const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
+
+let ui: UiState = defaults();
+let server: State | null = null;
+/** The compatible set on screen: its ids and names in set order (null until one is loaded). */
+let set: { ids: string[]; names: string[]; compatible: Compatible } | null = null;
+
+const viewer = new Viewer($("view") as HTMLCanvasElement);
+const ngon = new PolygonPicker("N-gon weight picker: click or drag, or arrow keys to move the point");
+const tetra = new TetraPicker();
+
+// ------------------------------------------------------------------ saving the session
+
+let saveTimer: number | undefined;
+let savePending = false;
+
+function save() {
+  savePending = true;
+  $("save-status").textContent = "saving…";
+  window.clearTimeout(saveTimer);
+  saveTimer = window.setTimeout(flushSave, 400);
+}
+
+async function flushSave() {
+  window.clearTimeout(saveTimer);
+  if (!savePending) return;
+  savePending = false;
+  try {
+    await api.putUi(ui);
+    if (!savePending) $("save-status").textContent = "saved";
+  } catch (e) {
+    $("save-status").textContent = `not saved: ${(e as Error).message}`;
+  }
+}
+
+window.addEventListener("pagehide", () => {
+  if (savePending) void api.putUi(ui, true);
+});
+
+// ------------------------------------------------------------------ helpers
+
+function showError(id: string, e: unknown) {
+  $(id).textContent = e ? (e instanceof Error ? e.message : String(e)) : "";
+}
+
+function download(blob: Blob, name: string) {
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(blob);
+  a.download = name;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(a.href), 10_000);
+}
+
+const pct = (w: number) => `${(100 * w).toFixed(1)} %`;
+
+function shapeCount(): number {
+  return set ? set.ids.length : server?.shapes.length ?? 0;
+}
+
+/** The names the weights refer to: the set's, else the current shapes'. */
+function names(): string[] {
+  return set ? set.names : server?.shapes.map((s) => s.name) ?? [];
+}
+
+function modeProblem(mode: Mode, n: number): string | null {
+  if (mode === "ngon" && n < 3) return `The N-gon needs 3 or more shapes; there ${n === 1 ? "is" : "are"} ${n}. Sliders are used instead.`;
+  if (mode === "tetra" && n !== 4) return `The tetrahedron needs exactly 4 shapes; there ${n === 1 ? "is" : "are"} ${n}. ${n >= 3 ? "The N-gon" : "Sliders"} can be used instead.`;
+  return null;
+}
+
+/** The weights mode in use: the chosen one, or sliders when its count rule is not met. */
+function activeMode(): Mode {
+  return modeProblem(ui.mode, shapeCount()) ? "sliders" : ui.mode;
+}
+
+/** Current weights in set order (a shape without a stored weight gets 1/N). */
+function currentWeights(): number[] {
+  if (!set) return [];
+  const N = set.ids.length;
+  return set.ids.map((id) => ui.weights[id] ?? 1 / N);
+}
+
+function setWeights(w: number[]) {
+  if (!set) return;
+  set.ids.forEach((id, i) => (ui.weights[id] = w[i]));
+}
+
+// ------------------------------------------------------------------ blending
+
+let rigidTimer: number | undefined;
+let rigidSeq = 0;
+
+function updateBlend() {
+  renderReadout();
+  if (!set || !viewer.hasMesh) return;
+  const w = currentWeights();
+  showError("blend-message", null);
+  if (ui.method === "rigid") {
+    // the server computes rigid blends; ask at most every 120 ms, keep only the latest answer
+    window.clearTimeout(rigidTimer);
+    rigidTimer = window.setTimeout(async () => {
+      const seq = ++rigidSeq;
+      try {
+        const P = await api.blendPositions({ weights: w, method: "rigid", use_base_weight: ui.useBaseWeight });
+        if (seq === rigidSeq) viewer.setPositions(P);
+      } catch (e) {
+        showError("blend-message", e);
+      }
+    }, 120);
+    return;
+  }
+  try {
+    viewer.setCoefficients(linearCoefficients(w, ui.method, ui.useBaseWeight));
+  } catch (e) {
+    showError("blend-message", e);
+  }
+}
+
+function changed(opts: { picker?: boolean } = {}) {
+  if (opts.picker !== false) renderPicker();
+  updateBlend();
+  renderKeys();
+  save();
+}
+
+// ------------------------------------------------------------------ screens
+
+function renderScreen() {
+  const objects = ui.screen === "objects";
+  $("objects-screen").hidden = !objects;
+  $("blend-screen").hidden = objects;
+  $("tab-objects").setAttribute("aria-pressed", String(objects));
+  $("tab-blend").setAttribute("aria-pressed", String(!objects));
+}
+
+function goto(screen: "objects" | "blend") {
+  ui.screen = screen;
+  renderScreen();
+  save();
+}
+
+$("tab-objects").addEventListener("click", () => goto("objects"));
+$("tab-blend").addEventListener("click", () => goto("blend"));
+$("to-blend").addEventListener("click", () => goto("blend"));
+
+// ------------------------------------------------------------------ objects screen: shapes
+
+function renderShapes() {
+  const list = $("shape-list");
+  list.replaceChildren();
+  const shapes = server?.shapes ?? [];
+  shapes.forEach((s: Shape, i) => {
+    const li = document.createElement("li");
+    const name = document.createElement("span");
+    name.className = "shape-name";
+    name.textContent = s.name + (i === 0 ? " (base)" : "");
+    const info = document.createElement("span");
+    info.className = "hint";
+    info.textContent = `${s.vertices.toLocaleString("en")} vertices, ${s.faces.toLocaleString("en")} faces`;
+    const up = button("↑", `move ${s.name} up`, () => move(i, -1), i === 0);
+    const down = button("↓", `move ${s.name} down`, () => move(i, 1), i === shapes.length - 1);
+    const del = button("✕", `remove ${s.name}`, () => remove(s.id));
+    li.append(name, info, up, down, del);
+    list.append(li);
+  });
+  $("run-correspondence").toggleAttribute("disabled", shapes.length < 2 || jobRunning);
+  $("run-correspondence").title = shapes.length < 2 ? "add at least two shapes" : "";
+}
+
+function button(text: string, label: string, onClick: () => void, disabled = false) {
+  const b = document.createElement("button");
+  b.type = "button";
+  b.textContent = text;
+  b.setAttribute("aria-label", label);
+  b.title = label;
+  b.disabled = disabled;
+  b.addEventListener("click", onClick);
+  return b;
+}
+
+async function refresh() {
+  server = await api.getState();
+  renderShapes();
+  renderModes();
+  renderCompatible();
+}
+
+async function move(i: number, d: number) {
+  if (!server) return;
+  const ids = server.shapes.map((s) => s.id);
+  [ids[i], ids[i + d]] = [ids[i + d], ids[i]];
+  try {
+    await api.putOrder(ids);
+    await refresh();
+    // keep the focus on the moved shape's button
+    const row = $("shape-list").children[i + d] as HTMLElement | undefined;
+    row?.querySelector<HTMLButtonElement>(d < 0 ? "button:not([disabled])" : "button:nth-of-type(2)")?.focus();
+  } catch (e) {
+    showError("shape-error", e);
+  }
+}
+
+async function remove(id: string) {
+  try {
+    await api.removeShape(id);
+    delete ui.weights[id];
+    if (ui.overlay === id) setOverlay(null);
+    await refresh();
+    save();
+  } catch (e) {
+    showError("shape-error", e);
+  }
+}
+
+async function upload(files: FileList | File[]) {
+  showError("shape-error", null);
+  const errors: string[] = [];
+  for (const f of Array.from(files)) {
+    if (server && f.size > server.max_upload) {
+      errors.push(`${f.name}: ${(f.size / 2 ** 20).toFixed(0)} MB is over the ${(server.max_upload / 2 ** 20).toFixed(0)} MB upload limit`);
+      continue;
+    }
+    try {
+      $("shape-error").textContent = `uploading ${f.name}…`;
+      await api.uploadShape(f);
+    } catch (e) {
+      errors.push((e as Error).message);
+    }
+  }
+  $("shape-error").textContent = errors.join("\n");
+  await refresh();
+}
+
+$("file-input").addEventListener("change", async (e) => {
+  const input = e.target as HTMLInputElement;
+  if (input.files?.length) await upload(input.files);
+  input.value = "";
+});
+
+const drop = $("drop-zone");
+drop.addEventListener("dragover", (e) => {
+  e.preventDefault();
+  drop.classList.add("over");
+});
+drop.addEventListener("dragleave", () => drop.classList.remove("over"));
+drop.addEventListener("drop", async (e) => {
+  e.preventDefault();
+  drop.classList.remove("over");
+  if (e.dataTransfer?.files.length) await upload(e.dataTransfer.files);
+});
+
+$("add-sample").addEventListener("click", async () => {
+  showError("shape-error", null);
+  try {
+    await api.addSample(($("sample-select") as HTMLSelectElement).value);
+    await refresh();
+  } catch (e) {
+    showError("shape-error", e);
+  }
+});
+
+// ------------------------------------------------------------------ objects screen: weights mode
+
+function renderModes() {
+  const n = shapeCount();
+  for (const m of ["ngon", "tetra", "sliders"] as Mode[]) {
+    const r = $(`mode-${m}`) as HTMLInputElement;
+    r.checked = ui.mode === m;
+  }
+  const rules = [
+    "N-gon: 3 or more shapes, one per corner.",
+    "Tetrahedron: exactly 4 shapes.",
+    "Sliders: any number of shapes.",
+  ];
+  const problem = modeProblem(ui.mode, n);
+  $("mode-rules").textContent = (problem ? problem + " " : "") + rules.join(" ");
+  $("mode-rules").classList.toggle("note", !!problem);
+}
+
+document.querySelectorAll<HTMLInputElement>('input[name="mode"]').forEach((r) =>
+  r.addEventListener("change", () => {
+    ui.mode = r.value as Mode;
+    renderModes();
+    changed();
+  }),
+);
+
+// ------------------------------------------------------------------ objects screen: correspondence
+
+function renderCorrespondenceForm() {
+  const c = ui.correspondence;
+  ($("corr-kind") as HTMLSelectElement).value = c.correspondence;
+  ($("corr-grid") as HTMLInputElement).value = c.grid;
+  ($("corr-max-error") as HTMLInputElement).value = c.max_error === null ? "" : String(c.max_error);
+  ($("corr-max-vertices") as HTMLInputElement).value = c.max_vertices === null ? "" : String(c.max_vertices);
+  ($("corr-align") as HTMLSelectElement).value = c.align ?? "";
+  const remesh = c.correspondence === "remesh";
+  for (const id of ["corr-grid", "corr-max-error", "corr-max-vertices"]) ($(id) as HTMLInputElement).disabled = !remesh;
+}
+
+function readCorrespondenceForm() {
+  const num = (id: string) => {
+    const v = ($(id) as HTMLInputElement).value.trim();
+    return v === "" || !Number.isFinite(Number(v)) ? null : Number(v);
+  };
+  ui.correspondence = {
+    correspondence: ($("corr-kind") as HTMLSelectElement).value as "remesh" | "merge",
+    grid: ($("corr-grid") as HTMLInputElement).value.trim() || "ico:4",
+    max_error: num("corr-max-error"),
+    max_vertices: num("corr-max-vertices"),
+    align: ($("corr-align") as HTMLSelectElement).value || null,
+  };
+  renderCorrespondenceForm();
+  save();
+}
+
+for (const id of ["corr-kind", "corr-grid", "corr-max-error", "corr-max-vertices", "corr-align"])
+  $(id).addEventListener("change", readCorrespondenceForm);
+
+let jobRunning = false;
+
+async function pollJob(kind: "correspond" | "video") {
+  const bar = $(kind === "correspond" ? "progress" : "video-progress") as HTMLProgressElement;
+  const text = $(kind === "correspond" ? "progress-text" : "video-status");
+  bar.hidden = false;
+  jobRunning = true;
+  renderShapes();
+  renderAnimationControls();
+  try {
+    for (;;) {
+      const job = await api.getJob();
+      if (!job || job.kind !== kind) break;
+      bar.value = job.fraction;
+      text.textContent = job.state === "running" ? `${job.stage} ${Math.round(100 * job.fraction)} %` : job.state;
+      if (job.state === "failed") {
+        showError(kind === "correspond" ? "corr-error" : "video-status", job.error ?? "failed");
+        break;
+      }
+      if (job.state === "done") {
+        if (kind === "correspond") {
+          text.textContent = "done";
+          await refresh();
+          await loadSet();
+        } else if (job.result) {
+          text.replaceChildren("video ready: ");
+          const a = document.createElement("a");
+          a.href = job.result.replace(/^\//, "");
+          a.download = "multimorph.mp4";
+          a.textContent = "download the MP4";
+          text.append(a);
+        }
+        break;
+      }
+      await new Promise((r) => setTimeout(r, 250));
+    }
+  } catch (e) {
+    showError(kind === "correspond" ? "corr-error" : "video-status", e);
+  } finally {
+    jobRunning = false;
+    renderShapes();
+    renderAnimationControls();
+  }
+}
+
+$("run-correspondence").addEventListener("click", async () => {
+  readCorrespondenceForm();
+  showError("corr-error", null);
+  try {
+    await api.correspond(ui.correspondence);
+    await pollJob("correspond");
+  } catch (e) {
+    showError("corr-error", e);
+  }
+});
+
+function renderCompatible() {
+  const c = server?.compatible ?? null;
+  const table = $("compat-table") as HTMLTableElement;
+  table.hidden = !c;
+  $("stale-note").hidden = !c?.stale;
+  if (!c) return;
+  $("compat-summary").textContent = `${c.names.length} shapes, ${c.vertices.toLocaleString("en")} vertices, ${c.faces.toLocaleString("en")} faces (${String(c.settings.correspondence ?? "")} ${String(c.settings.grid ?? "")})`;
+  const body = table.tBodies[0];
+  body.replaceChildren();
+  const present = new Set(server?.shapes.map((s) => s.id));
+  c.rows.forEach((row, i) => {
+    const id = c.shape_ids[i];
+    const tr = document.createElement("tr");
+    const cells = [row.name, row.vertices.toLocaleString("en"), c.vertices.toLocaleString("en"), row.error === null ? "—" : `${(100 * row.error).toFixed(2)} %`];
+    for (const t of cells) {
+      const td = document.createElement("td");
+      td.textContent = t;
+      tr.append(td);
+    }
+    const td = document.createElement("td");
+    const box = document.createElement("input");
+    box.type = "checkbox";
+    box.setAttribute("aria-label", `show original of ${row.name}`);
+    box.checked = ui.overlay === id;
+    box.disabled = !present.has(id);
+    box.addEventListener("change", () => setOverlay(box.checked ? id : null));
+    td.append(box);
+    tr.append(td);
+    body.append(tr);
+  });
+}
+
+async function setOverlay(id: string | null) {
+  ui.overlay = id;
+  save();
+  renderCompatible();
+  if (!id) return viewer.setOverlay(null);
+  try {
+    viewer.setOverlay(await api.getMesh(`api/shapes/${encodeURIComponent(id)}/mesh.bin`));
+  } catch (e) {
+    ui.overlay = null;
+    showError("corr-error", e);
+  }
+}
+
+/** Load the server's compatible set into the view and fit the weights and keys to it. */
+async function loadSet() {
+  const c = server?.compatible ?? null;
+  if (!c) {
+    set = null;
+    viewer.clearMesh();
+    renderView();
+    return;
+  }
+  const mesh = await api.getMesh("api/compatible.bin");
+  const sameSet = !!set && set.ids.join() === c.shape_ids.join();
+  set = { ids: c.shape_ids.slice(), names: c.names.slice(), compatible: c };
+  viewer.setMorphSet(mesh);
+  // the saved camera after a reload, the current one for the same shapes, else fit the new set
+  if (ui.camera && (firstLoad || sameSet)) viewer.cameraState = ui.camera;
+  else {
+    const b = Viewer.bounds(mesh);
+    viewer.frame(b.center, b.radius);
+  }
+  fitKeys();
+  renderView();
+  changed();
+}
+
+/** Keys made for the same shapes (in any order) are reordered to the set; others are cleared. */
+function fitKeys() {
+  if (!set || !ui.keys.list.length) {
+    if (set) ui.keys.ids = set.ids.slice();
+    return;
+  }
+  const k = ui.keys;
+  const same = k.ids.length === set.ids.length && set.ids.every((id) => k.ids.includes(id));
+  if (!same) {
+    $("key-message").textContent = `The ${k.list.length} keys were made for other shapes and were cleared.`;
+    ui.keys = { ids: set.ids.slice(), list: [] };
+    return;
+  }
+  const perm = set.ids.map((id) => k.ids.indexOf(id));
+  ui.keys = { ids: set.ids.slice(), list: k.list.map((key) => ({ time: key.time, weights: perm.map((j) => key.weights[j]) })) };
+}
+
+function renderView() {
+  const n = server?.shapes.length ?? 0;
+  let message = "";
+  if (!set) message = n < 2 ? "Add two or more shapes on the Objects screen, then run the correspondence." : "Run the correspondence to blend the shapes.";
+  $("view-message").textContent = message;
+  $("view-message").hidden = !message;
+}
+
+// ------------------------------------------------------------------ blend screen: method and weights
+
+const methodSelect = $("method") as HTMLSelectElement;
+const useBase = $("use-base-weight") as HTMLInputElement;
+
+methodSelect.addEventListener("change", () => {
+  ui.method = methodSelect.value as Method;
+  changed();
+});
+useBase.addEventListener("change", () => {
+  ui.useBaseWeight = useBase.checked;
+  changed();
+});
+
+ngon.onChange = (p) => {
+  ui.point = p;
+  setWeights(wachspress(p, shapeCount()));
+  changed({ picker: false });
+  renderPickerReadout();
+};
+
+tetra.onChange = (s) => {
+  ui.tetra = s;
+  setWeights(tetra.weights);
+  tetra.drawView();
+  changed({ picker: false });
+};
+
+function renderPicker() {
+  methodSelect.value = ui.method;
+  useBase.checked = ui.useBaseWeight;
+  useBase.disabled = ui.method !== "relative" && ui.method !== "rigid";
+  const host = $("picker-host");
+  const mode = activeMode();
+  const average = ui.method === "average";
+  const N = set?.names.length ?? 0;
+  host.replaceChildren();
+  if (!set) {
+    host.textContent = "No compatible set yet.";
+    renderPickerReadout();
+    return;
+  }
+  if (mode === "ngon") {
+    ngon.setNames(set.names);
+    const w = currentWeights();
+    // the marker sits at the stored point when it gives the current weights, else at Σ w_i c_i
+    const wp = wachspress(ui.point, N);
+    const same = wp.every((x, i) => Math.abs(x - w[i]) < 1e-9);
+    ngon.setPoint(same ? ui.point : polygonPoint(w));
+    ngon.disabled = average;
+    host.append(ngon.svg);
+  } else if (mode === "tetra") {
+    tetra.setNames(set.names);
+    tetra.setState(ui.tetra);
+    tetra.disabled = average;
+    host.append(tetra.root);
+  } else {
+    const w = currentWeights();
+    const table = document.createElement("div");
+    table.className = "sliders";
+    set.names.forEach((name, i) => {
+      const id = `weight-${i}`;
+      const label = document.createElement("label");
+      label.htmlFor = id;
+      label.textContent = name + (i === 0 ? " (base)" : "");
+      const input = document.createElement("input");
+      input.type = "range";
+      input.id = id;
+      input.min = "0";
+      input.max = "100";
+      input.step = "0.1";
+      input.value = String(100 * w[i]);
+      input.setAttribute("aria-label", `weight of ${name}`);
+      input.setAttribute("aria-valuetext", pct(w[i]));
+      const baseOff = i === 0 && ui.method === "relative" && !ui.useBaseWeight;
+      input.disabled = average || baseOff;
+      if (baseOff) input.title = "the base's weight is not used by the relative method unless 'use base weight' is on";
+      const out = document.createElement("output");
+      out.htmlFor.add(id);
+      out.textContent = pct(w[i]);
+      input.addEventListener("input", () => {
+        ui.weights[set!.ids[i]] = Number(input.value) / 100;
+        input.setAttribute("aria-valuetext", pct(Number(input.value) / 100));
+        out.textContent = pct(Number(input.value) / 100);
+        changed({ picker: false });
+      });
+      table.append(label, input, out);
+    });
+    host.append(table);
+  }
+  renderPickerReadout();
+}
+
+function renderPickerReadout() {
+  const p = $("point-readout");
+  if (set && activeMode() === "ngon") {
+    const [x, y] = ngon.point;
+    p.textContent = `point (${x.toFixed(3)}, ${y.toFixed(3)})`;
+    p.dataset.x = String(x);
+    p.dataset.y = String(y);
+  } else {
+    p.textContent = "";
+    delete p.dataset.x;
+    delete p.dataset.y;
+  }
+}
+
+function renderReadout() {
+  const ul = $("weights-readout");
+  ul.replaceChildren();
+  if (!set) return;
+  const w = currentWeights();
+  let c: number[] | null = null;
+  try {
+    c = linearCoefficients(w, ui.method === "rigid" ? "relative" : ui.method, ui.useBaseWeight);
+  } catch {
+    c = null;
+  }
+  set.names.forEach((name, i) => {
+    const li = document.createElement("li");
+    const n = document.createElement("span");
+    n.className = "name";
+    n.textContent = name;
+    const v = document.createElement("span");
+    v.className = "weight";
+    v.dataset.weight = String(w[i]);
+    v.textContent = ui.method === "average" ? "ignored" : pct(w[i]);
+    li.append(n, v);
+    if (c) {
+      const k = document.createElement("span");
+      k.className = "hint coefficient";
+      k.textContent = `× ${c[i].toFixed(3)}`;
+      k.title = "coefficient of this shape in the blend";
+      li.append(k);
+    }
+    ul.append(li);
+  });
+  if (ui.method === "average") {
+    const li = document.createElement("li");
+    li.className = "hint";
+    li.textContent = "average: every shape counts 1/N; weights and animation are off.";
+    ul.append(li);
+  }
+}
+
+// ------------------------------------------------------------------ blend screen: save
+
+$("save-png").addEventListener("click", () => {
+  viewer.render();
+  const url = viewer.canvas.toDataURL("image/png");
+  fetch(url)
+    .then((r) => r.blob())
+    .then((b) => download(b, "blend.png"));
+});
+
+const meshFormat = $("mesh-format") as HTMLSelectElement;
+meshFormat.addEventListener("change", () => {
+  ui.meshFormat = meshFormat.value;
+  save();
+});
+
+$("save-mesh").addEventListener("click", async () => {
+  showError("save-error", null);
+  if (!set) return showError("save-error", "no compatible set yet: run the correspondence first");
+  try {
+    const f = meshFormat.value;
+    const blob = await api.postBlob("api/blend", { weights: currentWeights(), method: ui.method, use_base_weight: ui.useBaseWeight, format: f });
+    download(blob, `blend.${f}`);
+  } catch (e) {
+    showError("save-error", e);
+  }
+});
+
+// ------------------------------------------------------------------ blend screen: animation
+
+const keyTime = $("key-time") as HTMLInputElement;
+const timeSlider = $("time") as HTMLInputElement;
+const playButton = $("play") as HTMLButtonElement;
+const interp = $("interpolation") as HTMLSelectElement;
+let playing = false;
+
+function keysBody() {
+  return { interpolation: ui.interpolation, times: ui.keys.list.map((k) => k.time), weights: ui.keys.list.map((k) => k.weights) };
+}
+
+function renderKeys() {
+  const body = ($("key-table") as HTMLTableElement).tBodies[0];
+  const ticked = new Set(Array.from(body.querySelectorAll<HTMLInputElement>("input:checked")).map((b) => b.dataset.time));
+  body.replaceChildren();
+  const nm = names();
+  ui.keys.list.forEach((k) => {
+    const tr = document.createElement("tr");
+    tr.tabIndex = 0;
+    tr.setAttribute("aria-label", `show the blend of the key at ${fmtTime(k.time)} s`);
+    const td0 = document.createElement("td");
+    const box = document.createElement("input");
+    box.type = "checkbox";
+    box.dataset.time = String(k.time);
+    box.checked = ticked.has(String(k.time));
+    box.setAttribute("aria-label", `select key at ${fmtTime(k.time)} s`);
+    box.addEventListener("click", (e) => e.stopPropagation());
+    td0.append(box);
+    const td1 = document.createElement("td");
+    td1.textContent = fmtTime(k.time);
+    const td2 = document.createElement("td");
+    td2.textContent = k.weights.map((w, i) => `${nm[i] ?? i} ${pct(w)}`).join(", ");
+    tr.append(td0, td1, td2);
+    const show = () => {
+      pause();
+      ui.time = k.time;
+      setWeights(k.weights);
+      changed();
+    };
+    tr.addEventListener("click", show);
+    tr.addEventListener("keydown", (e) => {
+      if (e.key === "Enter" || e.key === " ") {
+        e.preventDefault();
+        show();
+      }
+    });
+    if (Math.abs(ui.time - k.time) < 1e-9) tr.classList.add("current");
+    body.append(tr);
+  });
+  $("no-keys").hidden = ui.keys.list.length > 0;
+  keyTime.value = String(ui.nextKeyTime);
+  interp.value = ui.interpolation;
+  const K = ui.keys.list;
+  if (K.length) {
+    timeSlider.min = String(K[0].time);
+    timeSlider.max = String(K.length > 1 ? K[K.length - 1].time : K[0].time + 1);
+  }
+  timeSlider.value = String(ui.time);
+  $("time-readout").textContent = `${fmtTime(ui.time)} s`;
+  renderAnimationControls();
+}
+
+function renderAnimationControls() {
+  const off = ui.method === "average" || !set;
+  const K = ui.keys.list.length;
+  for (const id of ["key-time", "add-key", "interpolation", "load-keys", "video-fps", "video-size"]) ($(id) as HTMLInputElement).disabled = off;
+  ($("remove-keys") as HTMLButtonElement).disabled = off || K === 0;
+  ($("save-keys") as HTMLButtonElement).disabled = off || K === 0;
+  playButton.disabled = off || K < 2;
+  timeSlider.disabled = off || K < 2;
+  ($("record-video") as HTMLButtonElement).disabled = off || K < 2 || jobRunning;
+  ($("export-glb") as HTMLButtonElement).disabled = off;
+  document.querySelector<HTMLLabelElement>('label[for="load-keys"]')!.classList.toggle("disabled", off);
+  $("play-hint").textContent =
+    ui.method === "average" ? "The average method ignores weights: animation is off." : K < 2 ? "Play, scrub and video need two keys or more." : "";
+  playButton.textContent = playing ? "❚❚ pause" : "▶ play";
+  playButton.setAttribute("aria-label", playing ? "pause" : "play");
+}
+
+$("add-key").addEventListener("click", () => {
+  if (!set) return;
+  const t = Number(keyTime.value);
+  if (keyTime.value.trim() === "") return showError("key-message", "key time: give a number of seconds");
+  const err = addKey(ui.keys.list, { time: t, weights: currentWeights() });
+  showError("key-message", err);
+  if (!err) {
+    ui.keys.ids = set.ids.slice();
+    ui.time = t;
+    const last = ui.keys.list[ui.keys.list.length - 1].time;
+    ui.nextKeyTime = Math.round((Math.max(last, t) + 1) * 1000) / 1000;
+    changed({ picker: false });
+  }
+});
+
+keyTime.addEventListener("change", () => {
+  const t = Number(keyTime.value);
+  if (Number.isFinite(t)) {
+    ui.nextKeyTime = t;
+    save();
+  }
+});
+
+$("remove-keys").addEventListener("click", () => {
+  const body = ($("key-table") as HTMLTableElement).tBodies[0];
+  const drop = new Set(Array.from(body.querySelectorAll<HTMLInputElement>("input:checked")).map((b) => Number(b.dataset.time)));
+  if (!drop.size) return showError("key-message", "tick the keys to remove first");
+  ui.keys.list = ui.keys.list.filter((k) => !drop.has(k.time));
+  showError("key-message", null);
+  if (ui.keys.list.length < 2) pause();
+  changed({ picker: false });
+});
+
+interp.addEventListener("change", () => {
+  ui.interpolation = interp.value as Interpolation;
+  showAt(ui.time);
+});
+
+/** Show the animation's blend at time t. */
+function showAt(t: number) {
+  ui.time = t;
+  if (ui.keys.list.length) setWeights(weightsAt(ui.keys.list, t, ui.interpolation));
+  changed();
+}
+
+timeSlider.addEventListener("input", () => {
+  pause();
+  showAt(Number(timeSlider.value));
+});
+
+let lastFrame = 0;
+function tick(now: number) {
+  if (!playing) return;
+  const K = ui.keys.list;
+  const t0 = K[0].time;
+  const t1 = K[K.length - 1].time;
+  let t = ui.time + (now - lastFrame) / 1000;
+  lastFrame = now;
+  if (t > t1) t = t0 + ((t - t0) % (t1 - t0));
+  ui.time = t;
+  setWeights(weightsAt(K, t, ui.interpolation));
+  renderPicker();
+  updateBlend();
+  timeSlider.value = String(t);
+  $("time-readout").textContent = `${fmtTime(t)} s`;
+  requestAnimationFrame(tick);
+}
+
+function play() {
+  if (ui.keys.list.length < 2 || ui.method === "average") return;
+  playing = true;
+  const K = ui.keys.list;
+  if (ui.time < K[0].time || ui.time >= K[K.length - 1].time) ui.time = K[0].time;
+  lastFrame = performance.now();
+  renderAnimationControls();
+  requestAnimationFrame(tick);
+}
+
+function pause() {
+  if (!playing) return;
+  playing = false;
+  renderAnimationControls();
+  changed();
+}
+
+playButton.addEventListener("click", () => (playing ? pause() : play()));
+
+$("save-keys").addEventListener("click", async () => {
+  showError("key-message", null);
+  try {
+    download(await api.postBlob("api/keys/xml", keysBody()), "keys.xml");
+  } catch (e) {
+    showError("key-message", e);
+  }
+});
+
+$("load-keys").addEventListener("change", async (e) => {
+  const input = e.target as HTMLInputElement;
+  const f = input.files?.[0];
+  input.value = "";
+  if (!f || !set) return;
+  showError("key-message", null);
+  try {
+    const k = await api.parseKeys(await f.text());
+    if (k.weights.length && k.weights[0].length !== set.ids.length)
+      throw new Error(`${f.name}: the keys have ${k.weights[0].length} weights but ${set.ids.length} shapes are in use`);
+    pause();
+    ui.keys = { ids: set.ids.slice(), list: k.times.map((t, i) => ({ time: t, weights: k.weights[i] })) };
+    if ((INTERPOLATIONS as readonly string[]).includes(k.interpolation)) ui.interpolation = k.interpolation as Interpolation;
+    $("key-message").textContent = `loaded ${k.times.length} keys from ${f.name}`;
+    showAt(k.times[0] ?? 0);
+  } catch (err) {
+    showError("key-message", err);
+  }
+});
+
+const videoSize = $("video-size") as HTMLSelectElement;
+const videoFps = $("video-fps") as HTMLInputElement;
+videoSize.addEventListener("change", () => {
+  ui.video.size = videoSize.value;
+  save();
+});
+videoFps.addEventListener("change", () => {
+  ui.video.fps = Math.max(1, Math.min(120, Number(videoFps.value) || 30));
+  save();
+});
+
+$("record-video").addEventListener("click", async () => {
+  $("video-status").textContent = "";
+  try {
+    await api.startVideo({ keys: keysBody(), method: ui.method, use_base_weight: ui.useBaseWeight, fps: ui.video.fps, size: ui.video.size });
+    await pollJob("video");
+  } catch (e) {
+    showError("video-status", e);
+  }
+});
+
+$("export-glb").addEventListener("click", async () => {
+  $("video-status").textContent = "";
+  try {
+    const keys = ui.keys.list.length >= 2 ? keysBody() : null;
+    download(await api.postBlob("api/export", { keys, method: ui.method, use_base_weight: ui.useBaseWeight }), "multimorph.glb");
+  } catch (e) {
+    showError("video-status", e);
+  }
+});
+
+// ------------------------------------------------------------------ project file
+
+$("project-export").addEventListener("click", async () => {
+  await flushSave();
+  const a = document.createElement("a");
+  a.href = "api/project";
+  a.download = "multimorph-project.json";
+  document.body.append(a);
+  a.click();
+  a.remove();
+});
+
+$("project-import").addEventListener("change", async (e) => {
+  const input = e.target as HTMLInputElement;
+  const f = input.files?.[0];
+  input.value = "";
+  if (!f) return;
+  try {
+    await applyState(await api.importProject(f));
+  } catch (err) {
+    showError("shape-error", err);
+  }
+});
+
+// ------------------------------------------------------------------ view: keys and help
+
+const wire = $("wireframe") as HTMLInputElement;
+function setWireframe(on: boolean) {
+  ui.wireframe = on;
+  viewer.wireframe = on;
+  wire.checked = on;
+  save();
+}
+wire.addEventListener("change", () => setWireframe(wire.checked));
+$("zoom-in").addEventListener("click", () => viewer.zoom(1 / 1.15));
+$("zoom-out").addEventListener("click", () => viewer.zoom(1.15));
+$("reset-view").addEventListener("click", () => {
+  if (!set) return;
+  api.getMesh("api/compatible.bin").then((m) => {
+    const b = Viewer.bounds(m);
+    viewer.frame(b.center, b.radius);
+  });
+});
+
+let cameraTimer: number | undefined;
+viewer.onCameraChange = (c) => {
+  ui.camera = c;
+  window.clearTimeout(cameraTimer);
+  cameraTimer = window.setTimeout(save, 300);
+};
+
+const help = $("help");
+let helpReturn: HTMLElement | null = null;
+function toggleHelp(show = help.hidden) {
+  if (show) {
+    helpReturn = document.activeElement as HTMLElement | null;
+    help.hidden = false;
+    $("help-close").focus();
+  } else {
+    help.hidden = true;
+    helpReturn?.focus();
+  }
+}
+$("help-button").addEventListener("click", () => toggleHelp(true));
+$("help-close").addEventListener("click", () => toggleHelp(false));
+
+document.addEventListener("keydown", (e) => {
+  const t = e.target as HTMLElement;
+  const typing = t instanceof HTMLInputElement || t instanceof HTMLSelectElement || t instanceof HTMLTextAreaElement;
+  if (e.key === "F12") {
+    e.preventDefault();
+    setWireframe(!ui.wireframe);
+    return;
+  }
+  if (e.key === "F11" || (e.key === "?" && !typing)) {
+    e.preventDefault();
+    toggleHelp();
+    return;
+  }
+  if (e.key === "Escape" && !help.hidden) {
+    toggleHelp(false);
+    return;
+  }
+  // view keys only where they mean nothing else: on the canvas or on the page itself
+  if (t !== viewer.canvas && t !== document.body) return;
+  const pan: Record<string, [number, number]> = { ArrowLeft: [-0.05, 0], ArrowRight: [0.05, 0], ArrowUp: [0, -0.05], ArrowDown: [0, 0.05] };
+  if (e.key === "+" || e.key === "=") viewer.zoom(1 / 1.15);
+  else if (e.key === "-" || e.key === "−") viewer.zoom(1.15);
+  else if (e.key in pan) viewer.pan(...pan[e.key]);
+  else return;
+  e.preventDefault();
+});
+
+// ------------------------------------------------------------------ start
+
+let firstLoad = true;
+
+async function applyState(s: State) {
+  server = s;
+  ui = restore(s.ui);
+  const sel = $("sample-select") as HTMLSelectElement;
+  sel.replaceChildren(...s.samples.map((n) => new Option(n, n)));
+  $("formats-hint").textContent = `Formats: ${s.formats.join(" ")}; closed genus-0 meshes (no holes or handles); up to ${Math.round(s.max_upload / 2 ** 20)} MB each.`;
+  ($("file-input") as HTMLInputElement).accept = s.formats.join(",");
+  renderScreen();
+  renderShapes();
+  renderModes();
+  renderCorrespondenceForm();
+  renderCompatible();
+  meshFormat.value = ui.meshFormat;
+  videoSize.value = ui.video.size;
+  videoFps.value = String(ui.video.fps);
+  viewer.wireframe = ui.wireframe;
+  wire.checked = ui.wireframe;
+  set = null;
+  await loadSet();
+  firstLoad = false;
+  if (ui.overlay) await setOverlay(ui.overlay);
+  renderPicker();
+  renderKeys();
+  updateBlend();
+  $("save-status").textContent = "saved";
+  savePending = false;
+  if (s.job?.state === "running") void pollJob(s.job.kind);
+}
+
+async function start() {
+  try {
+    await applyState(await api.getState());
+  } catch (e) {
+    $("view-message").textContent = `Cannot reach the multimorph server: ${(e as Error).message}`;
+  }
+  document.body.dataset.ready = "true";
+}
+
+// for the browser tests: frames drawn and the weights in use, read-only
+(window as unknown as { multimorph: unknown }).multimorph = {
+  get frames() {
+    return viewer.frames;
+  },
+  get weights() {
+    return currentWeights();
+  },
+};
+
+void start();
