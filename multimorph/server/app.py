@@ -35,6 +35,7 @@ JSON_LIMIT = 1 * 2**20  # ui, blend, settings
 KEYS_LIMIT = 16 * 2**20  # the keyframe files' own limit (animate.files.MAX_BYTES)
 PROJECT_FACTOR = 4  # a project holds several uploads, base64-encoded
 CHUNK = 2**20
+DRAIN = 64 * 2**20  # a refused body up to this size is read and dropped after the answer (see _fail)
 STATIC = Path(__file__).resolve().parent / "static"
 _TYPES = {
     ".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
@@ -336,9 +337,25 @@ class Handler(BaseHTTPRequestHandler):
             self._fail(500, f"internal error ({type(exc).__name__}); see the server log")
 
     def _fail(self, status, message):
-        if not self._consumed and self.headers.get("Content-Length", "0").strip() not in ("", "0"):
+        unread = 0
+        if not self._consumed:
+            value = self.headers.get("Content-Length", "0").strip()
+            unread = int(value) if value.isdigit() else 0
+        if unread:
             self.close_connection = True  # the unread body must not be taken for the next request
         self._send(status, json.dumps({"error": " ".join(str(message).split())}).encode(), "application/json")
+        if 0 < unread <= DRAIN:
+            # the answer is sent; a client still sending its body reads it once the body is through
+            # (closing at once would make it see a reset connection instead of the error)
+            try:
+                self.wfile.flush()
+                while unread > 0:
+                    chunk = self.rfile.read(min(CHUNK, unread))
+                    if not chunk:
+                        break
+                    unread -= len(chunk)
+            except OSError:
+                pass
 
     do_GET = do_POST = do_PUT = do_DELETE = do_HEAD = _dispatch
 
