@@ -4,8 +4,17 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 VALIDATOR := tools/gltf-validate/node_modules/.installed
+# the web app's front end: web/ (TypeScript, three.js) built by vite into the package
+WEB_DEPS := web/node_modules/.installed
+WEB_SOURCES := web/index.html web/vite.config.ts web/tsconfig.json $(shell find web/src -type f 2>/dev/null)
+STATIC := multimorph/server/static/index.html
+CHROMIUM := /usr/bin/chromium
 
-.PHONY: demo test bench sysdeps clean
+.PHONY: all web serve demo test bench sysdeps clean
+.DEFAULT_GOAL := all
+
+# `make`: the virtualenv with the package, and the web front end (rebuilt when web/ changes)
+all: $(STAMP) web
 
 # Debian packages for headless rendering (EGL + Mesa llvmpipe); installs only what is missing
 sysdeps:
@@ -17,6 +26,24 @@ $(STAMP): pyproject.toml scripts/install-system-deps.sh
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
+
+$(WEB_DEPS): web/package.json web/package-lock.json
+	npm ci --prefix web --no-audit --no-fund --loglevel=error
+	touch $(WEB_DEPS)
+
+$(STATIC): $(WEB_DEPS) $(WEB_SOURCES)
+	npm run --prefix web build
+	touch $(STATIC)
+
+web: $(STATIC)
+
+# the web app on http://127.0.0.1:8765/ (MESHES="a.obj b.ply" adds meshes; ARGS="--port 0" etc.)
+serve: $(STAMP) $(STATIC)
+	$(VENV)/bin/multimorph serve $(MESHES) $(ARGS)
+
+# Debian's Chromium for the web app's browser tests (Playwright drives it; it downloads no browser)
+$(CHROMIUM):
+	bash scripts/install-system-deps.sh --browser
 
 # the Khronos glTF validator, used by the export tests
 $(VALIDATOR): tools/gltf-validate/package-lock.json
@@ -39,11 +66,11 @@ demo: $(STAMP)
 	$(VENV)/bin/multimorph export $(DEMO)/set --keys examples/three-shapes.xml -o $(DEMO)/three-shapes.glb
 	@echo "demo written to $(DEMO)"
 
-test: $(STAMP) $(VALIDATOR)
+test: $(STAMP) $(VALIDATOR) $(STATIC) $(CHROMIUM)
 	$(PY) -m pytest
 
 bench: $(STAMP)
 	for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) out build *.egg-info tools/gltf-validate/node_modules
+	rm -rf $(VENV) out build *.egg-info tools/gltf-validate/node_modules web/node_modules multimorph/server/static

@@ -6,9 +6,18 @@
 #   libgl1           libGL.so.1, which moderngl's EGL backend loads for the GL entry points
 #   libegl-mesa0     Mesa's EGL vendor library (surfaceless and device platforms)
 #   libgl1-mesa-dri  Mesa's drivers, among them the llvmpipe software rasterizer
+# With --browser, also the browser that the web app's end-to-end tests drive (`make test`):
+#   chromium         Debian's Chromium (/usr/bin/chromium), run headless by Playwright
 set -euo pipefail
 
 PACKAGES=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri)
+WHAT="rendering"
+for arg in "$@"; do
+  case "$arg" in
+    --browser) PACKAGES+=(chromium); WHAT="rendering and browser tests" ;;
+    *) echo "install-system-deps.sh: unknown option '$arg' (use --browser)" >&2; exit 2 ;;
+  esac
+done
 
 missing=()
 for p in "${PACKAGES[@]}"; do
@@ -18,7 +27,7 @@ for p in "${PACKAGES[@]}"; do
 done
 
 if [ ${#missing[@]} -eq 0 ]; then
-  echo "system packages for rendering: all installed (${PACKAGES[*]})"
+  echo "system packages for $WHAT: all installed (${PACKAGES[*]})"
   exit 0
 fi
 
@@ -35,7 +44,7 @@ if [ "$(id -u)" -ne 0 ]; then
   fi
 fi
 
-echo "installing system packages for rendering: ${missing[*]}"
+echo "installing system packages for $WHAT: ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
 "${SUDO[@]}" apt-get update -qq
 "${SUDO[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"
