@@ -2,7 +2,6 @@
 
 import base64
 import http.client
-import io
 import json
 import os
 import signal
@@ -13,7 +12,6 @@ import threading
 import time
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -366,6 +364,36 @@ def test_an_odd_max_upload(tmp_path):
         stop(server)
 
 
+def test_internal_errors_are_logged_as_one_line_and_answered_without_traceback(client, capsys, monkeypatch):
+    def broken():
+        raise RuntimeError("boom\nsecond line")
+
+    monkeypatch.setattr(client.server.session, "state", broken)
+    status, message = error_of(client.json("GET", "/api/state"))
+    assert (status, message) == (500, "internal error (RuntimeError); see the server log")
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "boom second line" in err and "Traceback" not in err
+
+
+def test_a_failing_correspondence_job_reports_the_library_message(client):
+    from multimorph.correspond.grids import parse_grid
+
+    with pytest.raises(MultimorphError) as expected:
+        parse_grid("ico:x", [])
+    for n in SAMPLES[:2]:
+        client.sample(n)
+    status, job = client.json("POST", "/api/correspond", dict(CORRESPOND, grid="ico:x"))
+    assert status == 202
+    job, _ = client.wait_job()
+    assert job["state"] == "failed" and job["error"] == str(expected.value)
+    assert client.state()["compatible"] is None
+    for body, what in [(dict(CORRESPOND, correspondence="magic"), "correspondence 'magic'"),
+                       (dict(CORRESPOND, max_error=-1), "max_error"), (dict(CORRESPOND, align="sideways"), "align"),
+                       (dict(CORRESPOND, grid=str(SPOT)), "reads no grid files"), (dict(CORRESPOND, grid=7), "grid '7'")]:
+        status, message = error_of(client.json("POST", "/api/correspond", body))
+        assert status == 400 and what in message
+
+
 # --------------------------------------------------------------------------- correspondence and after
 
 
@@ -600,6 +628,10 @@ def test_serve_command(tmp_path):
         assert [s["name"] for s in state["shapes"]] == ["spot"]
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+        assert proc.stdout.readline().startswith("multimorph: serving http://127.0.0.1:")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0 and proc.stderr.read() == ""
     finally:
         proc.kill()
         proc.wait()

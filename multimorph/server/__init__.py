@@ -24,10 +24,17 @@ def serve(meshes=(), host="127.0.0.1", port=8765, data_dir=None, max_upload=DEFA
           out=None) -> None:
     """Start the server, add `meshes` (paths, all or none) to the session, print the address line
     and serve until Ctrl+C."""
+    import signal
     import sys
+    import threading
     import webbrowser
 
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
     server = make_server(data_dir or default_data_dir(), host=host, port=port, max_upload=max_upload)
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, stop) if main else None  # `kill` stops it as Ctrl+C does
     try:
         if meshes:
             server.session.add_files(meshes)
@@ -40,3 +47,5 @@ def serve(meshes=(), host="127.0.0.1", port=8765, data_dir=None, max_upload=DEFA
             pass
     finally:
         server.server_close()
+        if main:
+            signal.signal(signal.SIGTERM, previous)

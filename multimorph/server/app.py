@@ -440,8 +440,10 @@ class Handler(BaseHTTPRequestHandler):
         if corr not in CORRESPONDENCES:
             raise MultimorphError(f"correspondence '{str(corr)[:40]}': use one of {', '.join(CORRESPONDENCES)}")
         grid = body.get("grid") or "ico:5"
-        if not isinstance(grid, str):
-            raise MultimorphError("grid: give it as text, e.g. ico:4")
+        # the library also takes a sphere mesh file as grid; a client's text must not name server files
+        if not isinstance(grid, str) or not re.fullmatch(r"(ico|adaptive|uv|template):[0-9xX]+", grid.strip()):
+            raise MultimorphError(f"grid '{str(grid)[:40]}': give ico:L, adaptive:K, uv:MxP or template:K "
+                                  "(the server reads no grid files)")
         max_error = body.get("max_error")
         if max_error is not None and not _number(max_error, "max_error") > 0:
             raise MultimorphError(f"max_error {max_error}: give a positive fraction of the bounding-box diagonal")
