@@ -571,6 +571,33 @@ def test_stale_after_the_shapes_change(corresponded):
     assert c.state()["compatible"]["stale"] is False
 
 
+def test_a_damaged_session_folder_starts_with_what_is_left(tmp_path, capsys):
+    data = tmp_path / "data"
+    server = running(data)
+    c = Client(server)
+    spot = c.upload("spot.obj", SPOT.read_bytes())[1]
+    cube = c.sample("cube")
+    stop(server)
+    (data / "shapes" / f"{spot['id']}.obj").unlink()
+    (data / "tmp" / "left-over.obj").write_text("x")
+    server = running(data)
+    try:
+        assert Client(server).state()["shapes"] == [cube]
+        assert list((data / "tmp").iterdir()) == []
+    finally:
+        stop(server)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the file of 'spot' is missing" in err
+    (data / "session.json").write_text("{not json")
+    server = running(data)
+    try:
+        assert Client(server).state()["shapes"] == []
+    finally:
+        stop(server)
+    assert [p.read_text() for p in data.glob("session.json.bad-*")] == ["{not json"]
+    assert capsys.readouterr().err.count("\n") == 1
+
+
 # --------------------------------------------------------------------------- project files
 
 
