@@ -301,7 +301,7 @@ def test_ui_is_stored_verbatim(client):
     assert client.ok("PUT", "/api/ui", ui) == {"ok": True}
     assert client.state()["ui"] == ui
     status, message = error_of(client.json("PUT", "/api/ui", {"blob": "x" * 2**20}))
-    assert status == 413
+    assert (status, message) == (413, f"ui: {2**20 + 12} bytes is over the {2**20}-byte limit of this request")
     assert error_of(client.json("PUT", "/api/ui", [1, 2]))[0] == 400
     assert client.state()["ui"] == ui
 

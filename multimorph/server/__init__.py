@@ -38,6 +38,9 @@ def serve(meshes=(), host="127.0.0.1", port=8765, data_dir=None, max_upload=DEFA
     try:
         if meshes:
             server.session.add_files(meshes)
+        if not server.loopback:
+            print(f"multimorph: warning: {host} is reachable from other machines; anyone who can reach it "
+                  "can read and change this session", file=sys.stderr, flush=True)
         print(f"multimorph: serving {server.url} (Ctrl+C stops)", file=out or sys.stdout, flush=True)
         if open_browser:
             webbrowser.open(server.url)

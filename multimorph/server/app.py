@@ -247,8 +247,10 @@ class Handler(BaseHTTPRequestHandler):
             raise HTTPError(400, f"{what}: bad Content-Length '{value[:40]}'")
         n = int(value)
         if n > limit:
-            hint = "; start the server with --max-upload-mb" if limit >= self.server.max_upload else ""
-            raise HTTPError(413, f"{what}: {_mb(n)} MB is over the {_mb(limit)} MB upload limit{hint}")
+            kind = ("upload limit; start the server with --max-upload-mb" if limit >= self.server.max_upload
+                    else "limit of this request")
+            size, most = (f"{_mb(n)} MB", f"{_mb(limit)} MB") if _mb(n) != _mb(limit) else (f"{n} bytes", f"{limit}-byte")
+            raise HTTPError(413, f"{what}: {size} is over the {most} {kind}")
         return n
 
     def _read_into(self, n, out):
