@@ -1,16 +1,22 @@
 """Benchmark of compatible remeshing: point location speed and accuracy on the common grids.
 
-Shapes are star-shaped (sphere vertices moved radially by a smooth r(direction)), so that the
-radial projection S = V / |V| is an exact bijective sphere map and the numbers measure the remesh
-stage alone. Goals (issue 4): location <= 0.2 s per mesh for 40,962 grid points; two-sided
-Hausdorff <= 0.5 % of the bounding-box diagonal at ico:5 on smooth meshes.
+Four tables. Location and synthetic accuracy use star-shaped shapes (sphere vertices moved
+radially by a smooth r(direction)), whose radial projection S = V / |V| is an exact sphere map,
+so they measure the remesh stage alone. The accuracy table embeds real meshes and aspect-10
+samples by the default method and remeshes each on the uniform icosphere and on the adaptive
+grid with the same vertex count. The time table takes 8 sample meshes of ~50k vertices through
+make_compatible to ico:6. Goals (issue 4): location <= 0.2 s per mesh for 40,962 grid points;
+Hausdorff <= 0.5 % of the diagonal at 10,242 vertices on smooth meshes, <= 1 % on hammer and
+aspect-10 shapes, <= 0.25 % / 0.5 % at 40,962; 8 x 50k vertices to ico:6 in <= 20 s with
+embedding, <= 3 s without.
 
-    .venv/bin/python bench/remesh.py
+    nice .venv/bin/python bench/remesh.py [--quick] [--only location|synthetic|accuracy|time]
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -79,29 +85,124 @@ def bench_accuracy():
                   f" {e['zero_area_faces']:9d} {s['locate']:8.3f} {s['refine']:8.3f} {s['distance']:7.3f}")
 
 
-def bench_real_meshes():
-    import multimorph
+GENUS0 = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "genus0"
+# (label, source, goal at ico:5 / adaptive:10242, goal at ico:6 / adaptive:40962); goals of issue 4
+SMOOTH = ("spot", "decimated-max", "bunny", "armadillo", "hand_closed", "fandisk")
+ACCURACY_SHAPES = (
+    [(name, GENUS0 / f"{name}.obj", 0.005, 0.0025) for name in SMOOTH]
+    + [("hammer", GENUS0 / "hammer.obj", 0.01, 0.005)]
+    + [(f"{name} aspect 10", name, 0.01, 0.005) for name in ("capsule", "pin", "hose")]
+)
+QUICK_SHAPES = ("spot", "bunny", "hand_closed", "pin aspect 10")
 
-    if not hasattr(multimorph, "embed"):
-        print("\nreal meshes: the embedding stage (multimorph.embed) is not installed yet")
-        return
+
+def _load(source):
     from multimorph.mesh.io import read
+    from multimorph.samples import make
 
-    folder = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "meshes" / "genus0"
-    print("\nreal meshes, each through multimorph.embed (default method), then remeshed alone")
-    print(f"  {'mesh':18s} {'grid':22s} {'vertices':>8s} {'Hausdorff %':>11s} {'RMS %':>8s} {'locate s':>8s}")
-    for name in ("spot.obj", "decimated-max.obj", "bunny.obj"):
-        V, F = read(folder / name)
-        S = multimorph.embed(V, F)
-        for grid, max_error in (("ico:5", None), ("ico:6", None), ("ico:4", 0.005)):
-            ms, report = remesh([(V, F)], [S], grid=grid, max_error=max_error)
-            e = report["shapes"][0]
-            label = grid if max_error is None else f"{grid} max-error {max_error}"
-            print(f"  {name:18s} {label:22s} {ms.P.shape[1]:8d} {100 * e['hausdorff']:11.3f} {100 * e['rms']:8.4f}"
-                  f" {e['seconds']['locate']:8.3f}")
+    return read(source) if isinstance(source, Path) else make(source, aspect=10.0)
+
+
+def bench_real_meshes(quick=False):
+    """Hausdorff distance of real meshes and elongated samples, each embedded by the default
+    method and remeshed alone, on the uniform icosphere and on the adaptive grid of the same size."""
+    from multimorph.sphere.embed import DEFAULT_METHOD, embed
+
+    levels = [("ico:5", "adaptive:10242", 2)] + ([] if quick else [("ico:6", "adaptive:40962", 3)])
+    print(f"\nreal meshes and aspect-10 samples, embedded by '{DEFAULT_METHOD}', remeshed alone: two-sided "
+          "Hausdorff % of the bounding-box diagonal")
+    head = "".join(f" {u:>8s} {a:>15s} {'goal':>6s}" for u, a, _ in levels)
+    print(f"  {'mesh':18s} {'vertices':>8s} {'embed s':>7s}{head} {'adaptive s':>10s}")
+    worst = {}
+    for label, source, *goals in ACCURACY_SHAPES:
+        if quick and label not in QUICK_SHAPES:
+            continue
+        V, F = _load(source)
+        t = time.perf_counter()
+        S = embed(V, F)
+        t_embed = time.perf_counter() - t
+        cells, t_adaptive = [], 0.0
+        for uniform, adaptive, goal_index in levels:
+            goal = goals[goal_index - 2]
+            hu = remesh([(V, F)], [S], grid=uniform)[1]["shapes"][0]["hausdorff"]
+            t = time.perf_counter()
+            ms, report = remesh([(V, F)], [S], grid=adaptive)
+            t_adaptive = time.perf_counter() - t
+            ha = report["shapes"][0]["hausdorff"]
+            worst.setdefault((uniform, goal), [0.0, 0.0])
+            w = worst[(uniform, goal)]
+            w[0], w[1] = max(w[0], hu), max(w[1], ha)
+            cells.append(f" {100 * hu:8.3f} {100 * ha:9.3f} {'ok' if ha <= goal else 'MISS':>5s} {100 * goal:6.2f}")
+        print(f"  {label:18s} {len(V):8d} {t_embed:7.2f}{''.join(cells)} {t_adaptive:10.2f}", flush=True)
+    print("  (adaptive s: the last adaptive grid's remesh, distances included)")
+    for (uniform, goal), (hu, ha) in worst.items():
+        print(f"  {uniform} goal <= {100 * goal:.2f} %: worst uniform {100 * hu:.3f} % "
+              f"({'meets' if hu <= goal else 'misses'}), worst adaptive {100 * ha:.3f} % "
+              f"({'meets' if ha <= goal else 'misses'})")
+
+
+# 8 sample shapes at about 50,000 vertices each (resolution found from the count at 128)
+TIME_SHAPES = ("capsule", "pin", "glass", "hose", "cylinder", "prism", "cube", "sphere")
+TIME_VERTICES = 50_000
+GOAL_WITH_EMBED = 20.0
+GOAL_WITHOUT = 3.0
+
+
+def bench_time(quick=False):
+    """8 meshes of ~50k vertices to ico:6 through make_compatible (embedding in worker processes
+    on both cores, alignment, remesh with distances), and the same without the embedding."""
+    import os
+
+    from multimorph.correspond.align import align_for_remesh
+    from multimorph.correspond.compatible import make_compatible
+    from multimorph.samples import make
+
+    count = 3 if quick else len(TIME_SHAPES)
+    meshes = []
+    for name in TIME_SHAPES[:count]:
+        n128 = len(make(name, 128)[0])
+        meshes.append(make(name, int(round(128 * (TIME_VERTICES / n128) ** 0.5))))
+    names = list(TIME_SHAPES[:count])
+    print(f"\ntime: {count} sample meshes of {min(len(V) for V, _ in meshes)}-{max(len(V) for V, _ in meshes)} "
+          f"vertices to ico:6, {os.cpu_count()} cores, one run")
+    t = time.perf_counter()
+    ms, report = make_compatible(meshes, names, grid="ico:6")
+    total = time.perf_counter() - t
+    sec = report["seconds_per_stage"]
+    maps = [None] * count
+    print(f"  with embedding: {total:6.2f} s (embed {sec['embed']:.2f}, align {sec['align']:.2f}, remesh "
+          f"{sec['remesh']:.2f}); goal <= {GOAL_WITH_EMBED:.0f} s for 8: "
+          f"{'meets' if total <= GOAL_WITH_EMBED and count == 8 else 'misses' if count == 8 else 'partial run'}")
+    from multimorph.correspond.compatible import embed_all
+
+    maps = [S for S, _ in embed_all(meshes, names)]
+    t = time.perf_counter()
+    aligned = align_for_remesh(meshes, maps)
+    t_align = time.perf_counter() - t
+    t = time.perf_counter()
+    remesh(meshes, aligned, grid="ico:6", samples=0)
+    t_locate = time.perf_counter() - t
+    t = time.perf_counter()
+    remesh(meshes, aligned, grid="ico:6")
+    t_remesh = time.perf_counter() - t
+    without = t_align + t_remesh
+    print(f"  without embedding: {without:6.2f} s (align {t_align:.2f}, remesh {t_remesh:.2f} of which "
+          f"locating {t_locate:.2f}, the rest distances); goal <= {GOAL_WITHOUT:.0f} s for 8: "
+          f"{'meets' if without <= GOAL_WITHOUT and count == 8 else 'misses' if count == 8 else 'partial run'}")
 
 
 if __name__ == "__main__":
-    bench_location()
-    bench_accuracy()
-    bench_real_meshes()
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer shapes, no ico:6 accuracy, 3 meshes timed")
+    ap.add_argument("--only", choices=("location", "synthetic", "accuracy", "time"), help="run one table")
+    args = ap.parse_args()
+    if args.only in (None, "location"):
+        bench_location()
+    if args.only in (None, "synthetic"):
+        bench_accuracy()
+    if args.only in (None, "accuracy"):
+        bench_real_meshes(args.quick)
+    if args.only in (None, "time"):
+        bench_time(args.quick)

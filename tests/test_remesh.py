@@ -264,3 +264,56 @@ def test_morphset_validation():
     assert ms.F.dtype == np.int64 and ms.P.dtype == np.float64 and ms.names == ["a"]
     V, G = ms.shape("a")
     assert np.array_equal(G, F) and V.shape == (42, 3)
+
+
+def test_adaptive_grid_spec():
+    from multimorph.correspond.grids import parse_grid
+
+    g = parse_grid("adaptive:10242")
+    assert g.budget == 10242 and len(g.S) == len(icosphere(4)[0])
+    assert parse_grid("adaptive:40961").budget == 40961 and len(parse_grid("adaptive:40961").S) == 2562
+    assert parse_grid("ico:5").budget is None
+    with pytest.raises(MultimorphError, match="adaptive:100: an adaptive grid needs between 162"):
+        parse_grid("adaptive:100")
+
+
+@pytest.fixture(scope="module")
+def spot():
+    from multimorph.sphere.embed import embed
+
+    V, F = read(MESHES / "genus0" / "spot.obj")
+    return V, F, embed(V, F)
+
+
+def test_adaptive_grid_beats_the_uniform_grid_of_equal_size(spot):
+    """adaptive:K ends with at most K vertices (closures may leave a few unused), spends them
+    where the error is (spot's horns and ears): its Hausdorff distance is well below the uniform
+    ico:4 grid's at the same count, and the result is a closed outward mesh."""
+    V, F, S = spot
+    uniform, ru = remesh([(V, F)], [S], grid="ico:4", samples=5000)
+    ms, ra = remesh([(V, F)], [S], grid="adaptive:2562", samples=5000)
+    assert 2562 - 16 <= ms.P.shape[1] <= 2562
+    assert ra["max_vertices"] == 2562 and ra["max_error_met"] is None and ra["refinement_rounds"] > 0
+    assert ra["shapes"][0]["hausdorff"] < 0.5 * ru["shapes"][0]["hausdorff"]
+    assert_watertight_outward(ms.P, ms.F)
+
+
+def test_refinement_splits_the_edges_long_on_the_surface():
+    """A map that squashes a star shape along z (fold-free: a linear map, then normalized) makes
+    the grid faces near the equator tall and thin on the surface. Bisection of the edges longest
+    on the surface splits those; bisection of the edges longest on the sphere would mostly split
+    the short horizontal ones (0.75 % Hausdorff and longest edge 12.6 % of the diagonal here)."""
+    S, F = icosphere(4)
+    V, _ = star(S, F, 5)
+    M = normalize(S * [1.0, 1.0, 0.08])
+    uniform, ru = remesh([(V, F)], [M], grid="ico:4", samples=2000)
+    ms, ra = remesh([(V, F)], [M], grid="adaptive:2562", samples=2000)
+
+    def longest(P, G):
+        return max(np.linalg.norm(P[G[:, k]] - P[G[:, (k + 1) % 3]], axis=1).max() for k in range(3))
+
+    diag = ra["shapes"][0]["diagonal"]
+    assert ms.P.shape[1] <= 2562
+    assert ru["shapes"][0]["hausdorff"] > 0.05
+    assert ra["shapes"][0]["hausdorff"] <= 0.005
+    assert longest(ms.P[0], ms.F) <= 0.1 * diag < 0.3 * longest(uniform.P[0], uniform.F)

@@ -7,6 +7,9 @@ covering the sphere exactly once. Specs (as on the command line):
   uv:MxP       M meridians x P parallels plus one vertex per pole, M * P + 2 vertices
   template:K   input K's own sphere map and faces (K is 0-based, as in Python: template:0 is the
                first input), so that input K is reproduced exactly
+  adaptive:K   K vertices placed where the shapes need them: the icosphere one level below the
+               finest one with at most K vertices, refined by the remesh stage where any shape's error is largest until it
+               has K (adaptive:10242 has the vertex count of ico:5, adaptive:40962 of ico:6)
   FILE         any mesh file whose vertices, scaled to unit length, triangulate the sphere
 """
 
@@ -32,6 +35,7 @@ class Grid:
     F: np.ndarray
     template: int | None
     spec: str
+    budget: int | None = None  # adaptive:K: the vertex count the remesh stage refines to
 
 
 def unique_edges(F) -> tuple[np.ndarray, np.ndarray]:
@@ -230,10 +234,12 @@ def read_grid(path) -> tuple[np.ndarray, np.ndarray]:
 _ICO = re.compile(r"ico:(\d+)")
 _UV = re.compile(r"uv:(\d+)[xX](\d+)")
 _TEMPLATE = re.compile(r"template:(-?\d+)")
+_ADAPTIVE = re.compile(r"adaptive:(\d+)")
 
 
 def parse_grid(spec, maps=()) -> Grid:
-    """The common grid a spec names ("ico:L", "uv:MxP", "template:K", or a mesh file path).
+    """The common grid a spec names ("ico:L", "adaptive:K", "uv:MxP", "template:K", or a mesh file
+    path). An adaptive grid's S, F are its start; `remesh` refines it to its budget.
 
     maps: the inputs' sphere maps as (S_i (n_i, 3), F_i (m_i, 3)) pairs, needed by template:K, where
     K is 0-based (template:0 is the first input). A (S, F) pair is accepted as spec too."""
@@ -250,6 +256,19 @@ def parse_grid(spec, maps=()) -> Grid:
     if m := _UV.fullmatch(text):
         S, F = uv_sphere(int(m.group(1)), int(m.group(2)))
         return Grid(S, F, None, text)
+    if m := _ADAPTIVE.fullmatch(text):
+        k = int(m.group(1))
+        if not 162 <= k <= 10 * 4**MAX_ICO_LEVEL + 2:
+            raise MultimorphError(
+                f"{text}: an adaptive grid needs between 162 and {10 * 4**MAX_ICO_LEVEL + 2} vertices"
+            )
+        # start a quarter of the way: coarse enough to leave most vertices to the refinement,
+        # fine enough that its error estimate sees every feature
+        level = 1
+        while 10 * 4 ** (level + 2) + 2 <= k:
+            level += 1
+        S, F = icosphere(level)
+        return Grid(S, F, None, text, budget=k)
     if m := _TEMPLATE.fullmatch(text):
         k = int(m.group(1))
         if not 0 <= k < len(maps):
@@ -266,6 +285,6 @@ def parse_grid(spec, maps=()) -> Grid:
         S, F = read_grid(text)
         return Grid(S, F, None, text)
     raise MultimorphError(
-        f"{text}: unknown grid; use ico:L (e.g. ico:5), uv:MxP (e.g. uv:64x32), template:K "
-        "(K the 0-based input index) or a sphere mesh file"
+        f"{text}: unknown grid; use ico:L (e.g. ico:5), adaptive:K (K vertices, e.g. adaptive:10242), "
+        "uv:MxP (e.g. uv:64x32), template:K (K the 0-based input index) or a sphere mesh file"
     )

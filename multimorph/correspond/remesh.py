@@ -8,8 +8,14 @@ because the grid does and the maps preserve orientation.
 Adaptive refinement (max_error) splits the grid where any shape's error estimate exceeds
 max_error (relative to that shape's bounding-box diagonal), the same splits for all shapes, by
 conforming longest-edge bisection (Rivara): a face with a split edge always splits its longest
-edge too, so the grid stays a valid triangulation without T-junctions and its angles stay bounded
-away from zero. The error estimate of a grid face is the largest of two distances, both upper
+edge too, so the grid stays a valid triangulation without T-junctions. "Longest" is measured on
+the surfaces (the largest over the shapes), not on the sphere: an edge's length is that of the
+polyline through the surface point at its sphere midpoint. The error of a uniform grid on an
+area-preserving map sits in faces that are curved across (spot's horns, the bunny's ears), that
+the map stretches in one direction, or whose edges cut across a gap (between two fingers), and
+those need exactly their long surface edges split.
+Each round adds at most a quarter of the grid's vertices, so a vertex budget (adaptive:K) goes
+where the error remains largest after the first splits. The error estimate of a grid face is the largest of two distances, both upper
 bounds of a distance between the surfaces at a sample point:
   - each original vertex whose sphere position falls in the face, to the remeshed surface point
     at the same sphere position (original -> remesh);
@@ -38,6 +44,9 @@ MAX_ROUNDS = 64
 # refine to this fraction of max_error, so that the sampled distances, which can exceed the
 # estimate a little, rarely need another round
 MARGIN = 0.9
+# new vertices per refinement round, at most this share of the grid (and at least MIN_ROUND)
+GROWTH = 0.25
+MIN_ROUND = 256
 ZERO_AREA = 1e-14  # faces below this times the squared diagonal count as zero-area
 
 
@@ -75,10 +84,14 @@ def refine(S, F, marked) -> tuple[np.ndarray, np.ndarray]:
     return _bisect(S, F, *split)
 
 
-def _split_edges(S, F, marked, E=None, FE=None):
+def _split_edges(S, F, marked, E=None, FE=None, length=None):
+    """The edges to bisect for the faces `marked`, closed so that the result conforms: (E, FE,
+    local longest edge per face, split mask). length (e,): the edge lengths that pick each face's
+    longest edge (default: chords on the sphere)."""
     if E is None:
         E, FE = unique_edges(F)
-    length = np.linalg.norm(S[E[:, 0]] - S[E[:, 1]], axis=1)
+    if length is None:
+        length = np.linalg.norm(S[E[:, 0]] - S[E[:, 1]], axis=1)
     local = np.argmax(length[FE], axis=1)
     longest = FE[np.arange(len(F)), local]
     split = np.zeros(len(E), dtype=bool)
@@ -123,8 +136,10 @@ def _face_max(index, values, size):
     return out
 
 
-def _face_errors(GS, GF, P, shape, index_map, index_grid, diag):
-    """Error estimate (m_grid,) of each grid face for one shape, relative to its diagonal."""
+def _face_errors(GS, GF, P, shape, index_map, index_grid, diag, E, FE):
+    """Error estimate (m_grid,) of each grid face for one shape, relative to its diagonal, and the
+    length (e,) of every grid edge E (e, 2) on the surface, relative to the diagonal: the polyline
+    through the surface point at the edge's sphere midpoint. FE (m_grid, 3): the faces' edges."""
     V, F, S = shape
     gface, gbary = locate(GS, GF, S, index=index_grid)
     Q = interpolate(P, GF, gface, gbary)
@@ -133,23 +148,24 @@ def _face_errors(GS, GF, P, shape, index_map, index_grid, diag):
     X = resample(V, F, S, centroid, index=index_map)
     e_centroid = np.linalg.norm(X - P[GF].mean(axis=1), axis=1)
     # edge midpoints: where a crease of the original crosses a grid edge
-    E, FE = unique_edges(GF)
     X = resample(V, F, S, normalize(GS[E[:, 0]] + GS[E[:, 1]]), index=index_map)
     e_edge = np.linalg.norm(X - 0.5 * (P[E[:, 0]] + P[E[:, 1]]), axis=1)[FE].max(axis=1)
-    return np.maximum(np.maximum(e_vertex, e_centroid), e_edge) / diag
+    length = np.linalg.norm(P[E[:, 0]] - X, axis=1) + np.linalg.norm(X - P[E[:, 1]], axis=1)
+    return np.maximum(np.maximum(e_vertex, e_centroid), e_edge) / diag, length / diag
 
 
-def _limit_marks(GS, GF, order, budget):
+def _limit_marks(GS, GF, order, budget, E, FE, length):
     """The split edges for the worst faces `order` (sorted, worst first), as many of them as fit in
-    `budget` new vertices (binary search over the count, since the closure adds edges)."""
-    E, FE = unique_edges(GF)
-    split = _split_edges(GS, GF, order, E, FE)
+    `budget` new vertices (binary search over the count, since the closure adds edges).
+    E, FE: the grid's edges (`unique_edges`); length (e,): the lengths that choose the bisected
+    edges."""
+    split = _split_edges(GS, GF, order, E, FE, length)
     if split[3].sum() <= budget:
         return split
     lo, hi, best = 1, len(order) - 1, None
     while lo <= hi:
         k = (lo + hi) // 2
-        split = _split_edges(GS, GF, order[:k], E, FE)
+        split = _split_edges(GS, GF, order[:k], E, FE, length)
         if split[3].sum() <= budget:
             best, lo = split, k + 1
         else:
@@ -185,9 +201,11 @@ def remesh(
 
     meshes: N pairs (V_i (n_i, 3), F_i (m_i, 3)), closed genus-0; maps: N sphere maps S_i (n_i, 3),
     fold-free and already aligned with each other. grid: a spec for `parse_grid` ("ico:5",
-    "uv:64x32", "template:K" with K 0-based, a sphere mesh file) or an (S, F) pair. max_error:
-    if given, refine the grid until every shape's two-sided Hausdorff distance to its original is
-    at most max_error times its bounding-box diagonal, or the grid has max_vertices vertices.
+    "adaptive:10242", "uv:64x32", "template:K" with K 0-based, a sphere mesh file) or an (S, F)
+    pair. max_error: if given, refine the grid until every shape's two-sided Hausdorff distance to
+    its original is at most max_error times its bounding-box diagonal, or the grid has
+    max_vertices vertices. An adaptive:K grid refines to K vertices (K replaces max_vertices),
+    splitting the faces with the largest error estimate, or until max_error is met if given.
     progress: called as progress(stage, done, total) (total 0 when unknown). samples: area
     samples per surface for the distances (see `multimorph.mesh.distance.hausdorff`).
 
@@ -235,18 +253,26 @@ def remesh(
         max_error = float(max_error)
         if not max_error > 0:
             raise MultimorphError(f"remesh: max_error must be positive, got {max_error}")
+    if g.budget is not None:
+        max_vertices = g.budget
+    if max_error is not None or g.budget is not None:
         while True:
             # cheap estimate first; the sampled distances only once the estimate is met
             index_grid = build_index(GS, GF)
-            err = np.zeros(len(GF))
+            E, FE = unique_edges(GF)
+            err, length = np.zeros(len(GF)), np.zeros(len(E))
             for i, shape in enumerate(shapes):
                 t = time.perf_counter()
-                err = np.maximum(err, _face_errors(GS, GF, P[i], shape, indices[i], index_grid, diag[i]))
+                e, l = _face_errors(GS, GF, P[i], shape, indices[i], index_grid, diag[i], E, FE)
+                err, length = np.maximum(err, e), np.maximum(length, l)
                 seconds[i]["refine"] += time.perf_counter() - t
+            # ties (equal lengths on every shape) go to the longer chord on the sphere
+            length += 1e-9 * np.linalg.norm(GS[E[:, 0]] - GS[E[:, 1]], axis=1)
             estimate = float(err.max())
             measured = None
-            target = MARGIN * max_error
-            if estimate <= target:
+            # an adaptive grid without max_error: split the worst faces until the budget is spent
+            target = 0.0 if max_error is None else MARGIN * max_error
+            if max_error is not None and estimate <= target:
                 measured = measure()
                 err = np.max([e / diag[i] for i, (_, _, e) in enumerate(measured)], axis=0)
                 met = all(h <= max_error * diag[i] for i, (h, _, _) in enumerate(measured))
@@ -256,8 +282,11 @@ def remesh(
             budget = int(max_vertices) - len(GS)
             if budget <= 0 or rounds >= MAX_ROUNDS or bad.size == 0:
                 break
+            # a share per round, so that a vertex budget goes where the error stays largest
+            # after the first splits rather than once over everything above the target
+            budget = min(budget, max(MIN_ROUND, int(GROWTH * len(GS))))
             order = bad[np.argsort(-err[bad], kind="stable")]
-            split = _limit_marks(GS, GF, order, budget)
+            split = _limit_marks(GS, GF, order, budget, E, FE, length)
             if split is None:
                 break
             n_old = len(GS)
@@ -268,7 +297,7 @@ def remesh(
                 P[i] = np.concatenate([P[i], resample(V, F, S, GS[n_old:], index=indices[i])])
                 seconds[i]["refine"] += time.perf_counter() - t
             say("refine", rounds, 0)
-        met = bool(met)
+        met = None if max_error is None else bool(met)
 
     if measured is None:
         measured = measure()
@@ -298,7 +327,7 @@ def remesh(
         "grid_faces": int(len(GF)),
         "template": g.template,
         "max_error": max_error,
-        "max_vertices": int(max_vertices) if max_error is not None else None,
+        "max_vertices": int(max_vertices) if max_error is not None or g.budget is not None else None,
         "refinement_rounds": rounds,
         "max_error_met": met,
         "error_estimate": estimate,
