@@ -598,6 +598,24 @@ def test_a_damaged_session_folder_starts_with_what_is_left(tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
 
 
+def test_merge_through_the_server(client):
+    for n in SAMPLES[:2]:
+        client.sample(n)
+    status, job = client.json("POST", "/api/correspond", dict(CORRESPOND, correspondence="merge"))
+    assert status == 202
+    job, seen = client.wait_job()
+    assert job["state"] == "done", job
+    assert [j["fraction"] for j in seen] == sorted(j["fraction"] for j in seen)
+    assert all(j["fraction"] < 1 for j in seen if j["state"] == "running")
+    comp = client.state()["compatible"]
+    ms = load_morphset(client.server.session.dir / "compatible")
+    assert comp["settings"]["correspondence"] == "merge" and comp["names"] == ms.names == list(SAMPLES[:2])
+    assert (comp["vertices"], comp["faces"]) == (ms.P.shape[1], len(ms.F))
+    # an exact supermesh holds every input vertex
+    assert [r["vertices"] for r in comp["rows"]] == [len(multimorph.samples.make(n, RES)[0]) for n in SAMPLES[:2]]
+    assert all(r["error"] < 1e-9 for r in comp["rows"])
+
+
 # --------------------------------------------------------------------------- project files
 
 

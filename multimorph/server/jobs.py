@@ -64,7 +64,8 @@ class StageProgress:
         part = done / total if total else 0.0
         if stage == "embed" and total and done >= total:
             stage, part = "align", 0.0
-        self.job.update(stage, self.starts[stage] + self.shares[stage] * min(1.0, part))
+        # up to 0.97: saving the set is the last step
+        self.job.update(stage, 0.97 * (self.starts[stage] + self.shares[stage] * min(1.0, part)))
 
 
 class Jobs:
