@@ -263,6 +263,14 @@ def test_unreadable_uploads(client):
         status, message = error_of(client.upload(name, body))
         assert status == 400 and message.startswith(start), message
         assert str(client.server.session.dir) not in message
+    # a glTF reads only files beside it: an upload is alone in a private folder
+    gltf = json.loads(mesh_bytes(client, ".gltf"))
+    for uri, what in [("data.bin", "buffer file 'data.bin' is missing"), ("../session.json", "points outside"),
+                      (str(client.server.session.dir / "session.json"), "points outside")]:
+        gltf["buffers"][0]["uri"] = uri
+        status, message = error_of(client.upload("m.gltf", json.dumps(gltf).encode()))
+        assert status == 400 and message.startswith("m.gltf: ") and what in message, message
+        assert str(client.server.session.dir / "tmp") not in message
     status, message = error_of(client.json("POST", "/api/shapes", b"x"))
     assert status == 400 and "name" in message
     assert stored_files(client) == [] and list((client.server.session.dir / "tmp").iterdir()) == []

@@ -44,11 +44,10 @@ def serve(meshes=(), host="127.0.0.1", port=8765, data_dir=None, max_upload=DEFA
         print(f"multimorph: serving {server.url} (Ctrl+C stops)", file=out or sys.stdout, flush=True)
         if open_browser:
             webbrowser.open(server.url)
-        try:
-            server.serve_forever()
-        except KeyboardInterrupt:
-            pass
+        server.serve_forever()
+    except KeyboardInterrupt:  # Ctrl+C or SIGTERM, at any moment once the server exists
+        pass
     finally:
         server.server_close()
-        if main:
+        if main and previous is not None:
             signal.signal(signal.SIGTERM, previous)

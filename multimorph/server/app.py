@@ -408,7 +408,7 @@ class Handler(BaseHTTPRequestHandler):
             with open(path, "wb") as f:
                 self._read_into(n, f)
         except BaseException:
-            path.unlink(missing_ok=True)
+            session.discard(path)
             raise
         self._json(session.add_upload(path, name))
 
@@ -502,7 +502,7 @@ class Handler(BaseHTTPRequestHandler):
             write(path, V, blender.F)
             data = path.read_bytes()
         finally:
-            path.unlink(missing_ok=True)
+            self.server.session.discard(path)
         self._download(data, f"blend.{fmt}")
 
     def _shape_count(self):
@@ -514,18 +514,14 @@ class Handler(BaseHTTPRequestHandler):
 
     def _via_file(self, name, write, read):
         """Run the library's file function on a private temporary folder; its messages name `name`."""
-        folder = self.server.session.tmp_path()
-        folder.mkdir()
-        path = folder / name
+        path = self.server.session.tmp_path().parent / name
         try:
             write(path)
             return read(path)
         except MultimorphError as exc:
             raise MultimorphError(str(exc).replace(str(path), name)) from None
         finally:
-            import shutil
-
-            shutil.rmtree(folder, ignore_errors=True)
+            self.server.session.discard(path)
 
     @route("POST", "/api/keys/parse")
     def post_keys_parse(self):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import base64
 import binascii
 import json
+import os
 import re
 import shutil
 import sys
@@ -249,8 +250,15 @@ class Session:
     # ------------------------------------------------------------------ changing state
 
     def tmp_path(self, ext="") -> Path:
-        """A fresh path in the session's tmp folder (its name is an id, never a client's name)."""
-        return self.dir / "tmp" / f"{uuid.uuid4().hex}{ext}"
+        """A fresh file path in a new private folder of tmp/, named by an id (never a client's
+        name); alone in its folder, so that a file it refers to (a glTF buffer) finds nothing.
+        `discard` removes it with its folder."""
+        folder = self.dir / "tmp" / uuid.uuid4().hex
+        folder.mkdir()
+        return folder / f"{uuid.uuid4().hex}{ext}"
+
+    def discard(self, path: Path) -> None:
+        _remove(path.parent)
 
     def _prepare_file(self, path: Path, file_name, label=None) -> tuple[dict, tuple]:
         """Read and check a stored upload (`path`, named by an id) of the client's `file_name`.
@@ -261,7 +269,9 @@ class Session:
         try:
             V, F = read(path)
         except MultimorphError as exc:
-            raise MultimorphError(str(exc).replace(str(path), label)) from None
+            # the message names the client's file, not the server's folders
+            text = str(exc).replace(str(path), label).replace(path.name, label)
+            raise MultimorphError(text.replace(f"{path.parent.resolve()}{os.sep}", "")) from None
         entry = {"id": uuid.uuid4().hex, "name": stem, "ext": ext, **_check_mesh(V, F, label)}
         return entry, (V, F)
 
@@ -297,7 +307,7 @@ class Session:
             prepared = self._prepare_file(path, file_name)
             return self._commit([prepared], [path])[0]
         finally:
-            _remove(path)
+            self.discard(path)
 
     def add_files(self, paths) -> list[dict]:
         """Add mesh files from disk (the command line's MESH...): all of them or, when one is bad,
@@ -315,7 +325,7 @@ class Session:
             return self._commit(prepared, copies)
         finally:
             for c in copies:
-                _remove(c)
+                self.discard(c)
 
     def add_sample(self, name, resolution=None) -> dict:
         return self._commit([self._prepare_sample(name, resolution)])[0]
@@ -457,7 +467,7 @@ class Session:
         finally:
             for f in files:
                 if f is not None:
-                    _remove(f)
+                    self.discard(f)
 
 
 def _remove(path: Path) -> None:
