@@ -277,7 +277,8 @@ $("add-sample").addEventListener("click", async () => {
 // ------------------------------------------------------------------ objects screen: weights mode
 
 function renderModes() {
-  const n = shapeCount();
+  // the rules speak of the shapes listed (what the next correspondence makes a set of)
+  const n = server?.shapes.length ?? 0;
   for (const m of ["ngon", "tetra", "sliders"] as Mode[]) {
     const r = $(`mode-${m}`) as HTMLInputElement;
     r.checked = ui.mode === m;
@@ -288,7 +289,8 @@ function renderModes() {
     "Sliders: any number of shapes.",
   ];
   const problem = modeProblem(ui.mode, n);
-  $("mode-rules").textContent = (problem ? problem + " " : "") + rules.join(" ");
+  const inSet = set && set.ids.length !== n ? ` (The set on screen has ${set.ids.length} shapes until the correspondence runs again.)` : "";
+  $("mode-rules").textContent = (problem ? problem + " " : "") + rules.join(" ") + inSet;
   $("mode-rules").classList.toggle("note", !!problem);
 }
 
@@ -454,6 +456,7 @@ async function loadSet() {
   }
   fitKeys();
   renderView();
+  renderModes();
   changed();
 }
 
@@ -1025,6 +1028,8 @@ async function start() {
   get weights() {
     return currentWeights();
   },
+  viewer,
+  api,
 };
 
 void start();

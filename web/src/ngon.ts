@@ -5,6 +5,7 @@ import { polygonCorners, snapToPolygon, type Point } from "./weights";
 
 const SVG = "http://www.w3.org/2000/svg";
 const STEP = 0.02; // arrow-key step in polygon units (shift: 5×)
+const CORNER_PICK = 0.05; // a click this close to a corner picks the corner
 
 function el<K extends keyof SVGElementTagNameMap>(tag: K, attrs: Record<string, string | number>): SVGElementTagNameMap[K] {
   const e = document.createElementNS(SVG, tag);
@@ -73,8 +74,13 @@ export class PolygonPicker {
     return this._disabled;
   }
 
-  private move(p: Point) {
-    const q = snapToPolygon(p, this.names.length).point;
+  private move(p: Point, snapCorners = false) {
+    let q = snapToPolygon(p, this.names.length).point;
+    if (snapCorners) {
+      // a click on (or right beside) a corner takes exactly that shape
+      const c = polygonCorners(this.names.length).find(([x, y]) => Math.hypot(x - p[0], y - p[1]) < CORNER_PICK);
+      if (c) q = [c[0], c[1]];
+    }
     this.setPoint(q);
     this.onChange(this.point);
   }
@@ -94,7 +100,7 @@ export class PolygonPicker {
       dragging = true;
       this.svg.setPointerCapture(e.pointerId);
       this.svg.focus();
-      this.move(this.toPolygon(e.clientX, e.clientY));
+      this.move(this.toPolygon(e.clientX, e.clientY), true);
       e.preventDefault();
     });
     this.svg.addEventListener("pointermove", (e) => {
