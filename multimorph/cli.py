@@ -146,7 +146,7 @@ def _cmd_blend(args):
     morphset, _ = _compatible_set(args)
     result = blend_command(morphset, weights=args.weights, point=args.point, coords=args.coords,
                            method=args.method, use_base_weight=args.use_base_weight, crease=args.crease)
-    write(args.output, result.V, result.F)
+    write(args.output, result.V, result.F, normals=result.normals)
     result.info["output"] = str(args.output)
     if args.json:
         print(json.dumps(result.info, indent=2))

@@ -29,8 +29,9 @@ def test_blend_of_shared_face_meshes_is_the_relative_formula(tmp_path, capsys):
     assert info["coefficients"] == [-0.5, 1.0, 0.5]
     V, F = multimorph.read(out)
     (B, F0), (T1, _), (T2, _) = (multimorph.read(p) for p in FACE)
-    np.testing.assert_array_equal(F, F0)
-    np.testing.assert_allclose(V, B + (T1 - B) + 0.5 * (T2 - B), atol=1e-12)
+    # PLY stores one normal per vertex, so vertices on creases are split: compare corner by corner
+    assert F.shape == F0.shape
+    np.testing.assert_allclose(V[F], (B + (T1 - B) + 0.5 * (T2 - B))[F0], atol=1e-12)
 
 
 def test_blend_point_in_the_ngon_of_a_morph_set_folder(tmp_path, capsys):

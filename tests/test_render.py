@@ -7,7 +7,7 @@ import pytest
 from conftest import MESHES
 from multimorph import read
 from multimorph.errors import MultimorphError
-from multimorph.blend.normals import corner_normals
+from multimorph.mesh.normals import corner_normals
 from multimorph.render import Renderer, camera, parse_color, parse_size, parse_view, render_file, write_png
 from multimorph.render.raster import CreaseNormals, closed_oriented
 

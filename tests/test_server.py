@@ -510,8 +510,10 @@ def test_blend_files_read_back(corresponded, fmt, tmp_path):
     expected = blend(ms, weights=WEIGHTS)
     if fmt == "stl":  # one float32 triangle soup: welded back by position
         assert np.allclose(triangles(V, F), triangles(expected.astype(np.float32).astype(float), ms.F), atol=0)
-    elif fmt == "glb":  # float32 positions
-        assert np.array_equal(F, ms.F) and np.array_equal(V, expected.astype(np.float32))
+    elif fmt == "glb":  # float32 positions, vertices split where the crease normals differ
+        assert F.shape == ms.F.shape and np.array_equal(V[F], expected.astype(np.float32)[ms.F])
+    elif fmt == "ply":  # one normal per vertex: vertices split where the crease normals differ
+        assert F.shape == ms.F.shape and np.allclose(V[F], expected[ms.F], rtol=0, atol=1e-12)
     else:
         assert np.array_equal(F, ms.F) and np.allclose(V, expected, rtol=0, atol=1e-12)
 

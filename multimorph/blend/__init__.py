@@ -2,7 +2,7 @@
 
 from .blend import Blender, BlendResult, blend, blend_command
 from .methods import METHODS, RigidBlender, blend_linear, describe, linear_coefficients
-from .normals import corner_normals, indexed_normals, split_vertices
+from ..mesh.normals import corner_normals, indexed_normals, split_vertices
 from .weights import (
     COORDS,
     TETRAHEDRON,

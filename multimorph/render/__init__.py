@@ -1,11 +1,10 @@
 """Headless rendering (OpenGL through EGL) to images, and images to video."""
 
+from ..mesh.normals import corner_normals, face_normals
 from .raster import (
     DEFAULT_VIEW,
     Renderer,
     camera,
-    corner_normals,
-    face_normals,
     parse_color,
     parse_size,
     parse_view,

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MultimorphError
-from ..mesh.normals import CreaseNormals, corner_normals, face_normals  # noqa: F401 (multimorph.render re-exports face_normals)
+from ..mesh.normals import CreaseNormals, corner_normals
 
 FOV_Y = 30.0  # degrees
 MARGIN = 0.05  # fraction of the image kept free around the framed mesh

@@ -485,6 +485,7 @@ class Handler(BaseHTTPRequestHandler):
     @route("POST", "/api/blend")
     def post_blend(self):
         from ..mesh.io import write
+        from ..mesh.normals import corner_normals
 
         body = self._json_body()
         method, use_base = _method(body)
@@ -499,7 +500,7 @@ class Handler(BaseHTTPRequestHandler):
             return self._send(200, np.ascontiguousarray(V, dtype="<f4").tobytes(), "application/octet-stream")
         path = self.server.session.tmp_path(f".{fmt}")
         try:
-            write(path, V, blender.F)
+            write(path, V, blender.F, normals=corner_normals(V, blender.F))  # crease normals, as `multimorph blend`
             data = path.read_bytes()
         finally:
             self.server.session.discard(path)
