@@ -274,3 +274,31 @@ def test_stereographic_round_trip(x, y):
     assert abs(mobius.stereographic(S)[0] - z[0]) <= 1e-9 * max(1.0, abs(z[0]))
     if abs(z[0]) > 1e-3:
         assert np.allclose(mobius.inverse_stereographic_south(1 / z), S, atol=1e-12)
+
+
+def test_nested_dissection_order_solves_exactly_with_less_fill():
+    import scipy.sparse.linalg as spla
+
+    from multimorph.mesh.laplacian import cotan_laplacian
+    from multimorph.samples import geodesic_sphere
+    from multimorph.sphere.sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
+
+    V, F = geodesic_sphere(64)  # 40,962 vertices: above the size where the order is used
+    n = len(V)
+    assert n >= ND_MIN_SIZE
+    V = V * (1.0 + 0.2 * np.sin(3.0 * V[:, :1]))
+    order = nested_dissection(V, F)
+    assert np.array_equal(np.sort(order), np.arange(n))
+    L = cotan_laplacian(V, F)
+    I = np.flatnonzero(np.arange(n) % 97 != 0)  # a Dirichlet problem on a subset of the vertices
+    A = L[I][:, I].tocsc()
+    sub = restrict(order, I, n)
+    assert np.array_equal(np.sort(sub), np.arange(len(I)))
+    B = np.random.default_rng(1).normal(size=(len(I), 2))
+    factor = Factor(A, sub)
+    assert factor.perm is not None
+    X = factor.solve(B)
+    assert np.abs(A @ X - B).max() < 1e-9 * np.abs(B).max()
+    # fewer factor entries than SuperLU's own minimum-degree order (the point of the order)
+    mmd = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    assert factor._lu.L.nnz < mmd.L.nnz

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import dijkstra
 
 from ..errors import MeshTopologyError
@@ -36,6 +35,7 @@ from ..mesh.laplacian import face_areas, vertex_areas
 from . import foldfree
 from .foldfree import _normalize
 from .quality import solid_angles
+from .sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
 
 # stop once the mean |log area ratio| is this small
 TOLERANCE = 0.03
@@ -105,29 +105,9 @@ def _frames(X):
 # ---------------------------------------------------------------- linear solvers
 
 
-class _Factor:
-    """A sparse Cholesky factor of an SPD matrix (cholespy when present, SuperLU otherwise)."""
-
-    def __init__(self, A):
-        A = A.tocsr()
-        self.n = A.shape[0]
-        try:
-            import cholespy
-        except ImportError:  # pragma: no cover - cholespy is optional
-            self._lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
-            self._chol = None
-            return
-        low = sp.tril(A).tocoo()
-        self._chol = cholespy.CholeskySolverD(self.n, low.row.astype(np.int32), low.col.astype(np.int32),
-                                              low.data.astype(np.float64), cholespy.MatrixType.COO)
-
-    def solve(self, B):
-        B = np.ascontiguousarray(B, dtype=np.float64)
-        if self._chol is None:  # pragma: no cover
-            return self._lu.solve(B)
-        X = np.zeros_like(B)
-        self._chol.solve(B, X)
-        return X
+class _Factor(Factor):
+    """A sparse factor of an SPD matrix (k, k) (`sparse.Factor`: SuperLU without pivoting, in a
+    nested-dissection order of its unknowns when order (k,) is given)."""
 
 
 def _pcg(A, B, X, factor, rtol, max_iter):
@@ -253,7 +233,7 @@ def band_map(V, F, name="mesh"):
     return _band_map(V, F, H, twin)
 
 
-def _band_map(V, F, H, twin, blend=0.0):
+def _band_map(V, F, H, twin, blend=0.0, order=None):
     n = len(V)
     N, S = _poles(V, F)
     W = _positive_weights(V, F)
@@ -263,7 +243,7 @@ def _band_map(V, F, H, twin, blend=0.0):
     I = np.flatnonzero(inner)
     WI = W[I][:, I].tocsr()
     A = (sp.diags(deg[I]) - WI).tocsr()  # Dirichlet at N and S
-    factor = _Factor(A)
+    factor = _Factor(A, None if order is None else restrict(order, I, n))
     u = np.zeros(n)
     u[S] = 1.0
     u[I] = factor.solve(np.asarray(W[I][:, [S]].todense()).ravel())
@@ -325,7 +305,8 @@ class _Chart:
     """One hemisphere of the stretch-energy iteration: the vertices that move (fixed at creation),
     the stereographic chart that views them, and the factor that preconditions its solves."""
 
-    def __init__(self, S, F, center, reach=0.1):
+    def __init__(self, S, F, center, reach=0.1, order=None):
+        self.order = order  # elimination order of all vertices, restricted to the moving ones
         self.p = -np.asarray(center, dtype=np.float64)  # projection point, opposite the centre
         self.e1, self.e2 = _frame(self.p)
         self.reach = reach
@@ -368,12 +349,13 @@ class _Chart:
             if not ok or not np.all(np.isfinite(hI)):
                 hI = None
         if hI is None:
+            order = None if self.order is None else restrict(self.order, self.I, n)
             try:
-                self.factor = _Factor(A)
+                self.factor = _Factor(A, order)
             except (ValueError, RuntimeError):
                 # semi-definite only in exact arithmetic (faces at the limit of round-off): a
                 # shift of 1e-12 of the diagonal makes it definite and changes the step by as much
-                self.factor = _Factor(A + sp.diags(1e-12 * A.diagonal() + 1e-300))
+                self.factor = _Factor(A + sp.diags(1e-12 * A.diagonal() + 1e-300), order)
             hI = self.factor.solve(rhs)
         if not np.all(np.isfinite(hI)):
             return S.copy()
@@ -466,11 +448,12 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
     # a face of zero area cannot get a share; give it a tiny one so its ratio stays finite
     area = np.maximum(area, 1e-12 * area.sum() / len(F))
     target = 4.0 * np.pi * area / area.sum()
+    order = nested_dissection(V, F) if n >= ND_MIN_SIZE else None
     if S0 is None:
         S = None
         for blend in (0.0, 0.5, 1.0):
             try:
-                S = foldfree.untangle(_band_map(V, F, H, twin, blend), F, name=name)
+                S = foldfree.untangle(_band_map(V, F, H, twin, blend, order), F, name=name)
                 break
             except MeshTopologyError:
                 if blend == 1.0:
@@ -493,7 +476,7 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
             report(min(1.0, max(0.0, float(np.log(d0 / d) / np.log(d0 / tol)))))
 
     # the band map's poles are where it is least even: one chart is centred on each
-    charts = [_Chart(S, F, axis, REACH), _Chart(S, F, -axis, REACH)]
+    charts = [_Chart(S, F, axis, REACH, order), _Chart(S, F, -axis, REACH, order)]
     color = foldfree.coloring(F, n)
     stalled = 0
     for it in range(max_iter):
@@ -515,7 +498,7 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
             if np.linalg.norm(c) > 1e-9:
                 c /= np.linalg.norm(c)
                 if abs(c @ charts[0].p) < 0.99:
-                    charts = [_Chart(S, F, c, REACH), _Chart(S, F, -c, REACH)]
+                    charts = [_Chart(S, F, c, REACH, order), _Chart(S, F, -c, REACH, order)]
         d_start = d
         for chart in charts:
             C = chart.step(S, F, target)

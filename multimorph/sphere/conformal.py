@@ -35,6 +35,7 @@ from ..mesh.laplacian import adjacency, cotangents, face_areas, vertex_areas
 from . import mobius, quality
 from .tutte import (centre_if_safe, edge_lengths_graph, harmonic_disk, laplacian_from_weights, one_ring, planar_folds,
                     puncture_vertex, spd_solver)
+from .sparse import ND_MIN_SIZE, nested_dissection, restrict
 
 # weights at or below this are raised to it where the map folds: positive, but small enough to keep
 # the rest of the cotan structure
@@ -192,9 +193,10 @@ def one_pole_map(V, F, p=None, max_passes: int = 4) -> tuple[np.ndarray, dict]:
     ring = one_ring(F, p)
     z_ring = ring_inversion(V, p, ring)
     off = np.arange(n) != p
+    order = nested_dissection(V, F) if n >= ND_MIN_SIZE else None
 
     def solve(W):
-        return harmonic_disk(laplacian_from_weights(W), p, ring, z_ring)
+        return harmonic_disk(laplacian_from_weights(W), p, ring, z_ring, order)
 
     def folded(z):
         return planar_folds(z, F, p) if np.isfinite(z[off]).all() else np.arange(len(F))
@@ -281,6 +283,7 @@ def two_pole_map(V, F, max_passes: int = 4, weights=None) -> tuple[np.ndarray, d
     cut = dual_cut(V, F, north, south)
     keep = np.arange(n) != south
     star = (F == north).any(axis=1) | (F == south).any(axis=1)
+    order = restrict(nested_dissection(V, F), np.flatnonzero(keep), n) if n >= ND_MIN_SIZE else None
 
     def solve(W):
         L = laplacian_from_weights(W)
@@ -291,7 +294,7 @@ def two_pole_map(V, F, max_passes: int = 4, weights=None) -> tuple[np.ndarray, d
         ru = np.zeros(n)
         ru[north] = 1.0
         ru[south] = -1.0
-        x = spd_solver(L[keep][:, keep])(2.0 * np.pi * np.column_stack([ru[keep], rv[keep]]))
+        x = spd_solver(L[keep][:, keep], order)(2.0 * np.pi * np.column_stack([ru[keep], rv[keep]]))
         u = np.zeros(n)
         v = np.zeros(n)
         u[keep], v[keep] = x[:, 0], x[:, 1]

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import dijkstra
 
 from ..mesh.laplacian import adjacency, cotangents, vertex_areas
 from . import mobius
+from .sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
 
 
 def edge_lengths_graph(V, F) -> sp.csr_matrix:
@@ -74,11 +74,10 @@ def one_ring(F, p) -> np.ndarray:
     return np.asarray(ring, dtype=np.int64)
 
 
-def spd_solver(A):
-    """Factor a sparse symmetric positive definite matrix once; returns solve(B) for B (k,) or (k, r)."""
-    A = sp.csc_matrix(A)
-    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    return lu.solve
+def spd_solver(A, order=None):
+    """Factor a sparse symmetric positive definite matrix (k, k) once; returns solve(B) for B (k,) or
+    (k, r). order (k,), optional: an elimination order of the unknowns (see `sparse.Factor`)."""
+    return Factor(A, order).solve
 
 
 def laplacian_from_weights(W) -> sp.csr_matrix:
@@ -87,11 +86,12 @@ def laplacian_from_weights(W) -> sp.csr_matrix:
     return (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
 
 
-def harmonic_disk(L, p, ring, z_ring) -> np.ndarray:
+def harmonic_disk(L, p, ring, z_ring, order=None) -> np.ndarray:
     """Solve L z = 0 at every vertex off the star of p with z = z_ring on the 1-ring.
 
-    L (n, n) Laplacian, ring (k,) the 1-ring of p, z_ring (k,) complex. Returns z (n,) complex with
-    z[p] = nan (p is the point at infinity)."""
+    L (n, n) Laplacian, ring (k,) the 1-ring of p, z_ring (k,) complex, order (n,) optional: a vertex
+    elimination order (`sparse.nested_dissection`). Returns z (n,) complex with z[p] = nan (p is the
+    point at infinity)."""
     n = L.shape[0]
     free = np.ones(n, dtype=bool)
     free[ring] = False
@@ -99,7 +99,7 @@ def harmonic_disk(L, p, ring, z_ring) -> np.ndarray:
     I = np.flatnonzero(free)
     L_I = L[I]
     rhs = -(L_I[:, ring] @ np.column_stack([z_ring.real, z_ring.imag]))
-    x = spd_solver(L_I[:, I])(rhs)
+    x = spd_solver(L_I[:, I], None if order is None else restrict(order, I, n))(rhs)
     z = np.full(n, np.nan, dtype=np.complex128)
     z[ring] = z_ring
     z[I] = x[:, 0] + 1j * x[:, 1]
@@ -163,6 +163,7 @@ def tutte_map(V, F, p=None) -> tuple[np.ndarray, dict]:
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     L = laplacian_from_weights(adjacency(F, len(V)))
+    order = nested_dissection(V, F) if len(V) >= ND_MIN_SIZE else None
     candidates = [puncture_vertex(V, F) if p is None else int(p)]
     if p is None:
         candidates.append(int(np.argmax(np.bincount(F.ravel(), minlength=len(V)))))
@@ -171,7 +172,7 @@ def tutte_map(V, F, p=None) -> tuple[np.ndarray, dict]:
         k = len(ring)
         # a regular polygon traversed clockwise, like the inverted 1-ring of the conformal map
         z_ring = np.exp(-2j * np.pi * np.arange(k) / k)
-        z = harmonic_disk(L, q, ring, z_ring)
+        z = harmonic_disk(L, q, ring, z_ring, order)
         if len(planar_folds(z, F, q)) == 0:
             return to_sphere(z, q, vertex_areas(V, F), F), {"poles": 1, "puncture": int(q)}
     # squeezed below double precision in the plane: embed the sphere minus two ends as a cylinder
