@@ -101,7 +101,7 @@ def test_inside_out_mesh_still_gets_a_positively_oriented_map():
 def test_a_folded_map_is_never_returned(monkeypatch):
     V, F = samples.icosphere(2)
 
-    def folded(V, F, progress=None):
+    def folded(V, F, progress=None, name="mesh"):
         S = V / np.linalg.norm(V, axis=1)[:, None]
         S[:, 0] *= -1  # a mirror image: every face folded
         return S, {}

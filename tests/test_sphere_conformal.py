@@ -190,10 +190,14 @@ def test_two_pole_map_keeps_squeezed_ends_exact():
     V, F = ellipsoid((1.0, 1.0, 30.0), 4)
     S, info = two_pole_map(V, F)
     assert_bijective(S, F, len(V))
-    # the ends of a 1:1:30 ellipsoid are squeezed far below double precision near 1.0; they are
-    # only representable because they sit exactly at the poles
+    # the ends of a 1:1:30 ellipsoid are squeezed far below double precision near 1.0 (points
+    # closer than 1.5e-8 to a pole all have z = ±1 exactly); they are only representable because
+    # they sit near the poles, where x and y keep their digits (Möbius centring, accepted only if
+    # the independent check above still holds, moves them by far less than it would need to lose them)
     near_pole = np.hypot(S[:, 0], S[:, 1])
-    assert near_pole[near_pole > 0].min() < 1e-12
+    assert near_pole[near_pole > 0].min() < 1e-9
+    if not info["centred"]:
+        assert near_pole[near_pole > 0].min() < 1e-12
 
 
 def test_thin_triangles():

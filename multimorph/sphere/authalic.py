@@ -414,7 +414,9 @@ def _relax(S, F, target, color, active, backtracks=6):
         for _ in range(backtracks):
             cand = _normalize(x + alpha[:, None] * step)
             X[verts] = cand
-            ok = np.einsum("ij,ij->i", cand[inv], nrm) > 0.0
+            # det in the form quality.orientation uses, so that what is kept here passes its check
+            cx = cand[inv]
+            ok = np.einsum("ij,ij->i", cx, np.cross(S[fc[:, 1]] - cx, S[fc[:, 2]] - cx)) > 0.0
             sn = solid_angles(X, F[ff]) / tt
             e_new = np.zeros(k)
             np.add.at(e_new, inv, np.where(ok, tt * (sn + 1.0 / np.where(ok, sn, 1.0)), np.inf))

@@ -20,25 +20,25 @@ from . import quality
 COVERAGE_TOLERANCE = 1e-6
 
 
-def _area(V, F, progress=None):
+def _area(V, F, progress=None, name="mesh"):
     from .authalic import area_map
 
-    return area_map(V, F, progress=progress), {}
+    return area_map(V, F, progress=progress, name=name), {}
 
 
-def _conformal(V, F, progress=None):
+def _conformal(V, F, progress=None, name="mesh"):
     from .conformal import conformal_map
 
     return conformal_map(V, F)
 
 
-def _tutte(V, F, progress=None):
+def _tutte(V, F, progress=None, name="mesh"):
     from .tutte import tutte_map
 
     return tutte_map(V, F)
 
 
-# name -> function (V, F, progress) -> (S, info)
+# name -> function (V, F, progress, name) -> (S, info); name is the mesh's, for error messages
 METHODS = {
     "area": _area,
     "conformal": _conformal,
@@ -115,10 +115,10 @@ def _repaired(S, F, name):
     return fixed, check_map(fixed, F)
 
 
-def _run(method, V, F, progress=None):
+def _run(method, V, F, progress=None, name="mesh"):
     """(S, info, problem): the method's map, its info, and why it is not valid (None if it is)."""
     try:
-        out = METHODS[method](V, F, progress=progress)
+        out = METHODS[method](V, F, progress=progress, name=name)
     except MultimorphError as exc:
         return None, {}, str(exc)
     S, info = out if isinstance(out, tuple) else (out, {})
@@ -144,14 +144,14 @@ def embed(V, F, method: str = DEFAULT_METHOD, return_info: bool = False, name: s
     V, F = _require_mesh(V, F, name)
     tried = []
     fallback = None
-    S, info, problem = _run(method, V, F, progress)
+    S, info, problem = _run(method, V, F, progress, name)
     if problem is not None:
         tried.append(f"{method}: {problem}")
         S, problem = _repaired(S, F, name)
         fallback = "untangle"
     if problem is not None:
         for other in (m for m in FALLBACKS.get(method, METHODS) if m in METHODS and m != method):
-            S, info, problem = _run(other, V, F)
+            S, info, problem = _run(other, V, F, name=name)
             fallback = other
             if problem is None:
                 break

@@ -1,8 +1,11 @@
 """Quality measures of a sphere map S of a mesh (V, F): folds, coverage, angle and area distortion.
 
 The spherical triangle of face f has the unit vectors S[F[f]] as corners. Its orientation is the
-sign of det[a, b, c]; its signed solid angle comes from Van Oosterom & Strackee (1983), which stays
-accurate for tiny and for nearly degenerate triangles.
+sign of det[a, b, c], computed as a · ((b − a) × (c − a)): the same value, but the cross product of
+two short edges keeps its relative accuracy on a tiny triangle, where b × c of two nearly equal unit
+vectors cancels to a few significant digits. Its signed solid angle comes from Van Oosterom &
+Strackee (1983) with that determinant as numerator, accurate for tiny and nearly degenerate
+triangles.
 """
 
 from __future__ import annotations
@@ -14,15 +17,15 @@ from ..mesh.measure import face_areas
 
 def orientation(S, F) -> np.ndarray:
     """det[a, b, c] per face, (m,): positive where the spherical triangle is counter-clockwise
-    seen from outside."""
+    seen from outside (as a · ((b − a) × (c − a)), see the module docstring)."""
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    return np.einsum("ij,ij->i", a, np.cross(b, c))
+    return np.einsum("ij,ij->i", a, np.cross(b - a, c - a))
 
 
 def solid_angles(S, F) -> np.ndarray:
     """Signed solid angle of every spherical triangle, (m,), in steradians."""
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    num = np.einsum("ij,ij->i", a, np.cross(b, c))
+    num = np.einsum("ij,ij->i", a, np.cross(b - a, c - a))
     den = 1.0 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
     return 2.0 * np.arctan2(num, den)
 
