@@ -8,8 +8,11 @@ Part 2: time against size on a bumpy sphere (a geodesic icosphere of frequency f
 vertices, so any size can be made) from 50k to 500k vertices, median of 3 runs at 50k, and the
 fitted exponent of seconds ~ vertices^k. Seconds are wall clock of embed() (input checks, map,
 verification; not the quality report); CPU seconds are printed too, since a busy machine slows
-wall clock. Run: python bench/embed.py [--quick] [--full] (--quick: no igea, sizes to 100k; --full:
-also the area map at 500k vertices, which takes minutes).
+wall clock. Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES]
+[--runs K] [--no-scaling] (--quick: no igea, sizes to 100k; --full: also the area map at 500k
+vertices, which takes minutes; --only: part 1 only for the meshes whose name contains one of the
+comma-separated words, "none" for no mesh; --methods: comma-separated subset of the methods;
+--runs: runs at 50k for the median, default 3).
 """
 
 from __future__ import annotations
@@ -49,18 +52,24 @@ def ellipsoid(c):
     return V * np.array([1.0, 1.0, c]), F
 
 
-def meshes(quick):
+def meshes(quick, words=None):
+    def wanted(name):
+        return words is None or any(w in name for w in words)
+
     for path in sorted(GENUS0.iterdir()):
-        if quick and path.stat().st_size > 5_000_000:
+        if quick and path.stat().st_size > 5_000_000 or not wanted(path.stem):
             continue
         yield path.stem, *multimorph.read(path)
     for name in samples.SHAPES:
-        yield f"sample {name}", *samples.make(name)
+        if wanted(f"sample {name}"):
+            yield f"sample {name}", *samples.make(name)
     for name in ("capsule", "pin", "hose"):
         for aspect in (10.0, 30.0):
-            yield f"sample {name} 1:{aspect:g}", *samples.make(name, 32, aspect)
+            if wanted(f"sample {name} 1:{aspect:g}"):
+                yield f"sample {name} 1:{aspect:g}", *samples.make(name, 32, aspect)
     for c in (10.0, 30.0):
-        yield f"ellipsoid 1:1:{c:g}", *ellipsoid(c)
+        if wanted(f"ellipsoid 1:1:{c:g}"):
+            yield f"ellipsoid 1:1:{c:g}", *ellipsoid(c)
 
 
 def run(V, F, method):
@@ -70,9 +79,20 @@ def run(V, F, method):
     return info
 
 
+def _option(flag, default=None):
+    if flag in sys.argv:
+        i = sys.argv.index(flag)
+        if i + 1 < len(sys.argv):
+            return sys.argv[i + 1]
+    return default
+
+
 def main():
     quick = "--quick" in sys.argv
-    methods = list(METHODS)
+    methods = [m for m in _option("--methods", ",".join(METHODS)).split(",") if m in METHODS]
+    only = _option("--only")
+    words = None if only is None else [w for w in only.split(",") if w and w != "none"]
+    runs = int(_option("--runs", "3"))
     print("goals:")
     for m in methods:
         print(f"  {m:9s} {GOALS.get(m, '')}")
@@ -82,7 +102,7 @@ def main():
     print(head)
     print("-" * len(head))
     misses = []
-    for name, V, F in meshes(quick):
+    for name, V, F in meshes(quick and words is None, words):
         for m in methods:
             try:
                 r = run(V, F, m)
@@ -106,10 +126,14 @@ def main():
                   f"{r['angle_distortion_mean_deg']:8.3f} {r['angle_distortion_max_deg']:7.2f} "
                   f"{r['area_distortion']:7.3f} {r['seconds']:6.2f} {r['cpu']:6.2f}  "
                   f"{'; '.join(notes) if notes else 'ok'}", flush=True)
+    if "--no-scaling" in sys.argv:
+        print()
+        print("goal misses:", ", ".join(misses) if misses else "none")
+        return
     print()
     print("time against size (bumpy geodesic sphere):")
     freqs = [71, 100] if quick else [71, 100, 141, 224]
-    timed = [m for m in ("conformal", "area") if m in METHODS]
+    timed = [m for m in ("conformal", "area") if m in methods]
     # the area map at 500k vertices alone takes minutes: only with --full
     skip = {"area": {224}} if "--full" not in sys.argv else {}
     print(f"{'vertices':>9s} " + " ".join(f"{m + ' s':>12s} {'cpu':>6s}" for m in timed))
@@ -122,10 +146,10 @@ def main():
             if f in skip.get(m, ()):
                 row.append(f"{'(--full)':>12s} {'':6s}")
                 continue
-            runs = [run(V, F, m) for _ in range(3 if f == freqs[0] else 1)]
-            wall = float(np.median([r["seconds"] for r in runs]))
-            cpu = float(np.median([r["cpu"] for r in runs]))
-            assert all(r["folds"] == 0 for r in runs)
+            results = [run(V, F, m) for _ in range(runs if f == freqs[0] else 1)]
+            wall = float(np.median([r["seconds"] for r in results]))
+            cpu = float(np.median([r["cpu"] for r in results]))
+            assert all(r["folds"] == 0 for r in results)
             secs[m].append(wall)
             cpus[m].append(cpu)
             row.append(f"{wall:12.3f} {cpu:6.2f}")
