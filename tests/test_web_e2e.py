@@ -10,6 +10,7 @@ opens a fresh page on it, which also exercises restoring the session from the se
 from __future__ import annotations
 
 import io
+import json
 import struct
 import threading
 from pathlib import Path
@@ -17,14 +18,15 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 from playwright.sync_api import Page, expect, sync_playwright
 
 import multimorph
 from multimorph.animate import Keyframes, load_keyframes
-from multimorph.blend.weights import TETRAHEDRON, snap_to_polygon, tetrahedron_coordinates, wachspress
+from multimorph.blend.weights import TETRAHEDRON, polygon_corners, snap_to_polygon, tetrahedron_coordinates, wachspress
 from multimorph.server import make_server
 
-from conftest import BAD
+from conftest import BAD, MESHES
 
 CHROMIUM = "/usr/bin/chromium"
 # as root in a sandboxless container, with the machine's closed network: no background traffic
@@ -241,6 +243,29 @@ def test_bad_upload_shows_the_library_error(three_shapes, page):
     expect(page.locator("#shape-list li")).to_have_count(3)
 
 
+def test_drop_a_file_reorder_and_remove(three_shapes, page):
+    spot = MESHES / "genus0" / "spot.obj"
+    V, F = multimorph.read(spot)
+    page.evaluate("""async ([name, data]) => {
+        const dt = new DataTransfer();
+        dt.items.add(new File([data], name));
+        const zone = document.getElementById('drop-zone');
+        for (const type of ['dragover', 'drop'])
+            zone.dispatchEvent(new DragEvent(type, {dataTransfer: dt, bubbles: true, cancelable: true}));
+    }""", [spot.name, spot.read_text()])
+    expect(page.locator("#shape-list li")).to_have_count(4, timeout=30_000)
+    expect(page.locator("#shape-list li").nth(3)).to_contain_text(f"spot{len(V):,} vertices, {len(F):,} faces")
+    expect(page.locator("#stale-note")).to_be_visible()
+    page.get_by_role("button", name="move spot up").click()
+    expect(page.locator("#shape-list li").nth(2)).to_contain_text("spot")
+    names = lambda: [s["name"] for s in page.request.get(three_shapes.url + "api/state").json()["shapes"]]
+    assert names() == ["cube", "sphere", "spot", "cylinder"]
+    page.get_by_role("button", name="remove spot").click()
+    expect(page.locator("#shape-list li")).to_have_count(3)
+    assert names() == SAMPLES
+    expect(page.locator("#stale-note")).to_be_hidden()
+
+
 def test_weights_mode_rules_are_explained(three_shapes, page):
     page.get_by_label("tetrahedron", exact=True).check()
     expect(page.locator("#mode-rules")).to_contain_text("The tetrahedron needs exactly 4 shapes; there are 3.")
@@ -275,6 +300,29 @@ def test_ngon_clicks_show_the_library_weights(three_shapes, page):
     assert moved  # the second point was outside
     assert changed_pixels(images[0], images[1]) > 500
     assert changed_pixels(images[1], images[2]) > 500
+
+
+def test_page_weights_are_the_library_weights(three_shapes, page):
+    """The page's port of wachspress and snap_to_polygon against the library on random points
+    inside, outside, on edges and at corners of N-gons, N = 3..9."""
+    rng = np.random.default_rng(8)
+    cases = []
+    for N in range(3, 10):
+        C = polygon_corners(N)
+        j = rng.integers(0, N, 40)
+        t = rng.random(40)
+        on_edges = C[j] + t[:, None] * (C[(j + 1) % N] - C[j])
+        X = np.concatenate([rng.uniform(-1.3, 1.3, (200, 2)), on_edges, C, C * (1 + 1e-13), [[0.0, 0.0]]])
+        cases.append((N, X))
+    got = page.evaluate("""(cases) => cases.map(([N, X]) => X.map(p => ({
+            w: window.multimorph.wachspress(p, N), s: window.multimorph.snapToPolygon(p, N).point })))""",
+                        [[N, X.tolist()] for N, X in cases])
+    for (N, X), rows in zip(cases, got):
+        W = np.array([r["w"] for r in rows])
+        S = np.array([r["s"] for r in rows])
+        assert np.abs(S - snap_to_polygon(X, N)[0]).max() < 1e-15, N
+        assert np.abs(W - wachspress(X, N)).max() < 1e-12, N
+        assert (W >= 0).all() and np.abs(W.sum(axis=1) - 1).max() < 1e-12
 
 
 def test_ngon_arrow_keys_move_the_point(three_shapes, page):
@@ -430,6 +478,33 @@ def test_keys_xml_save_and_load(three_shapes, page, tmp_path):
     expect(page.locator("#key-table tbody tr")).to_have_count(3)
 
 
+def test_export_glb_and_record_video(three_shapes, page, tmp_path):
+    goto_blend(page)
+    set_method(page, "relative")
+    clear_keys(page)
+    add_key(page, 0, 0)
+    add_key(page, 1, 0.5)
+    with page.expect_download() as d:
+        page.get_by_role("button", name="export GLB").click()
+    assert d.value.suggested_filename == "multimorph.glb"
+    path = tmp_path / "out.glb"
+    d.value.save_as(path)
+    data = path.read_bytes()
+    assert data[:4] == b"glTF"
+    length = struct.unpack("<I", data[12:16])[0]
+    doc = json.loads(data[20:20 + length])
+    assert len(doc["meshes"][0]["primitives"][0]["targets"]) == 2 and len(doc["animations"]) == 1
+    page.get_by_label("video size").select_option("320x240")
+    page.get_by_label("fps").fill("10")
+    page.get_by_label("fps").press("Tab")
+    page.get_by_role("button", name="record video (MP4)").click()
+    link = page.get_by_role("link", name="download the MP4")
+    expect(link).to_be_visible(timeout=60_000)
+    video = page.request.get(three_shapes.url + link.get_attribute("href")).body()
+    assert video[4:8] == b"ftyp"
+    clear_keys(page)
+
+
 # ------------------------------------------------------------------ saving
 
 
@@ -466,8 +541,11 @@ def test_save_mesh(three_shapes, page, tmp_path, fmt):
     assert len(F) == len(ms.F)
     w = shown_weights(page)[0]
     expected = np.tensordot(np.array([1 - w[1:].sum(), *w[1:]]), ms.P, axes=1)
-    if fmt != "glb":  # glTF splits vertices along creases
-        assert len(V) == len(expected) and np.abs(V - expected).max() < 1e-4
+    # PLY and glTF split vertices where the crease normals differ: compare point sets both ways
+    for a, b in [(V, expected), (expected, V)]:
+        assert cKDTree(b).query(a)[0].max() < 1e-4
+    if fmt in ("obj", "tri", "wrl"):
+        assert len(V) == len(expected)
 
 
 # ------------------------------------------------------------------ view, keyboard, help, names
@@ -601,3 +679,25 @@ def test_tetrahedron_with_four_shapes(three_shapes, page):
     assert shown_weights(page)[0][0] == pytest.approx(0.4, abs=1e-12)
     assert not np.allclose(shown_weights(page)[0], w)
 
+
+
+def test_project_export_and_import(three_shapes, page, tmp_path):
+    page.get_by_role("button", name="1 · Objects").click()
+    with page.expect_download() as d:
+        page.get_by_role("button", name="export project").click()
+    path = tmp_path / "project.json"
+    d.value.save_as(path)
+    project = json.loads(path.read_text())
+    names = [s["name"] for s in project["shapes"]]
+    assert names == SAMPLES + ["cone"] and project["ui"]["mode"] == "tetra"
+    page.get_by_role("button", name="remove cone").click()
+    page.get_by_label("grid").fill("ico:2")
+    page.get_by_label("grid").press("Tab")
+    wait_saved(page)
+    page.locator("#project-import").set_input_files(str(path))
+    expect(page.locator("#shape-list li")).to_have_count(4)
+    expect(page.get_by_label("grid")).to_have_value(GRID)
+    expect(page.get_by_label("tetrahedron", exact=True)).to_be_checked()
+    # the imported shapes are not compatible yet
+    expect(page.locator("#compat-table")).to_be_hidden()
+    expect(page.locator("#view-message")).to_have_text("Run the correspondence to blend the shapes.")

@@ -9,7 +9,7 @@ import { PolygonPicker } from "./ngon";
 import { defaults, restore, type Mode, type UiState } from "./state";
 import { TetraPicker } from "./tetra";
 import { Viewer } from "./viewer";
-import { linearCoefficients, polygonPoint, wachspress, type Method } from "./weights";
+import { linearCoefficients, polygonPoint, snapToPolygon, tetraWeights, wachspress, type Method } from "./weights";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
 
@@ -1020,8 +1020,12 @@ async function start() {
   document.body.dataset.ready = "true";
 }
 
-// for the browser tests: frames drawn and the weights in use, read-only
+// for the browser tests: frames drawn, the weights in use, the view, the API and the weight
+// functions the pickers use (compared with the library's)
 (window as unknown as { multimorph: unknown }).multimorph = {
+  wachspress,
+  snapToPolygon,
+  tetraWeights,
   get frames() {
     return viewer.frames;
   },
