@@ -7,8 +7,8 @@ folds, coverage error, mean/max angle distortion, mean |log area ratio|, seconds
 Part 2: time against size on a bumpy sphere (a geodesic icosphere of frequency f has 10 f² + 2
 vertices, so any size can be made) from 50k to 500k vertices, median of 3 runs at 50k, and the
 fitted exponent of seconds ~ vertices^k. Seconds are wall clock of embed() (input checks, map,
-verification; not the quality report); CPU seconds are printed too, since a busy machine slows
-wall clock. Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES]
+verification; not the quality report); CPU seconds (of the same, the report's measured again and
+subtracted) are printed too, since a busy machine slows wall clock. Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES]
 [--runs K] [--no-scaling] (--quick: no igea, sizes to 100k; --full: also the area map at 500k
 vertices, which takes minutes; --only: part 1 only for the meshes whose name contains one of the
 comma-separated words, "none" for no mesh; --methods: comma-separated subset of the methods;
@@ -25,6 +25,7 @@ import numpy as np
 
 import multimorph
 from multimorph import samples
+from multimorph.sphere import quality
 from multimorph.sphere.embed import METHODS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +76,12 @@ def meshes(quick, words=None):
 def run(V, F, method):
     cpu = time.process_time()
     S, info = multimorph.embed(V, F, method=method, return_info=True)
-    info["cpu"] = time.process_time() - cpu
+    total = time.process_time() - cpu
+    # embed's own time, as its "seconds": without the quality report it adds for return_info,
+    # measured again here and subtracted
+    cpu = time.process_time()
+    quality.report(V, F, S)
+    info["cpu"] = total - (time.process_time() - cpu)
     return info
 
 

@@ -44,6 +44,8 @@ WEIGHT_FLOOR = 1e-2
 COT_LIMIT = 1e6
 # hops around the puncture re-solved in the opposite projection
 POLE_HOPS = 8
+# faces on which the global shear of the discrete pole is measured (every k-th of a larger mesh)
+SHEAR_SAMPLE = 20_000
 
 
 def cotan_weights(V, F, cot=None) -> sp.csr_matrix:
@@ -100,11 +102,14 @@ def beltrami_to_mesh(z, V, F) -> np.ndarray:
 def remove_shear(z, V, F, good) -> tuple[np.ndarray, float]:
     """Undo the global planar shear z -> z + b·conj(z) left by the discrete pole. `good` (m,) bool
     selects the faces to measure it on. Returns the corrected z and |b|."""
-    mu = beltrami_to_mesh(z, V, F)
-    ok = good & np.isfinite(mu) & (np.abs(mu) < 0.9)
+    # a mean over SHEAR_SAMPLE faces spread over the mesh measures it as well as one over all
+    sel = np.flatnonzero(good)
+    sel = sel[:: max(1, len(sel) // SHEAR_SAMPLE)]
+    mu = beltrami_to_mesh(z, V, F[sel])
+    ok = np.isfinite(mu) & (np.abs(mu) < 0.9)
     if not ok.any():
         return z, 0.0
-    w = face_areas(V, F)[ok]
+    w = face_areas(V, F[sel])[ok]
     b = -(mu[ok] * w).sum() / w.sum()
     if not abs(b) < 0.5:
         return z, 0.0
@@ -125,7 +130,7 @@ def resolve_pole(zeta, L, F, p, hops=POLE_HOPS) -> tuple[np.ndarray, int]:
     0), every other vertex fixed. Returns the new zeta and the number of vertices re-solved (0 if the
     result would fold, in which case zeta is returned unchanged)."""
     n = L.shape[0]
-    A = adjacency(F, n)
+    A = abs(L)  # its pattern is the adjacency (the diagonal's self-loops do not shorten paths)
     hops = max(int(hops), 1)
     while True:
         region = np.isfinite(dijkstra(A, directed=False, indices=p, unweighted=True, limit=hops + 0.5))
@@ -213,9 +218,11 @@ def one_pole_map(V, F, p=None, max_passes: int = 4) -> tuple[np.ndarray, dict]:
     zeta[p] = 0.0
     zeta, resolved = resolve_pole(zeta, L, F, p)
     S = mobius.inverse_stereographic_south(zeta)
-    S, centred = centre_if_safe(S, F, weights)
+    S, centred, folds = centre_if_safe(S, F, weights)
     info = {"poles": 1, "centred": centred, "puncture": int(p), "raised_weights": int(raised), "pole_shear": shear,
             "pole_resolved": int(resolved)}
+    if folds is not None:
+        info["_folds"] = folds  # counted already; conformal_map need not count again
     return S, info
 
 
@@ -386,7 +393,9 @@ def conformal_map(V, F) -> tuple[np.ndarray, dict]:
     best = None
     for build in (one_pole_map, two_pole_map):
         S, info = build(V, F)
-        folds = quality.folds(S, F) if np.isfinite(S).all() else len(F)
+        folds = info.pop("_folds", None)
+        if folds is None:
+            folds = quality.folds(S, F) if np.isfinite(S).all() else len(F)
         if 0 < folds <= max(8, len(F) // 2000):
             # a few slivers flipped by the projection: a local repair keeps the map
             S, left = fix_slivers(S, F)

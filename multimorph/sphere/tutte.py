@@ -116,19 +116,19 @@ def planar_folds(z, F, p) -> np.ndarray:
     return np.flatnonzero(bad)
 
 
-def centre_if_safe(S, F, vertex_weights) -> tuple[np.ndarray, bool]:
+def centre_if_safe(S, F, vertex_weights) -> tuple[np.ndarray, bool, int | None]:
     """Möbius-centre S (n, 3) (area-weighted centroid at 0) unless that folds a face: a Möbius map
     moves the vertices conformally, but the flat-cornered triangle of a sliver can flip when its
-    three vertices no longer lie on nearly the same great circle. Returns the map and whether it
-    was centred."""
+    three vertices no longer lie on nearly the same great circle. Returns the map, whether it
+    was centred, and its number of folded faces if that was counted (None otherwise)."""
     from . import quality
 
     C, _ = mobius.center(S, vertex_weights)
     if np.isfinite(C).all():
         k = quality.folds(C, F)
         if k == 0 or k <= quality.folds(S, F):
-            return C, True
-    return S, False
+            return C, True, k
+    return S, False, None
 
 
 def to_sphere(z, p, vertex_weights, F=None) -> np.ndarray:
