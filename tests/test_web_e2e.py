@@ -42,13 +42,14 @@ GRID = "ico:3"
 class App:
     """The server under test; `restart()` starts a new one on the same data folder."""
 
-    def __init__(self, data_dir: Path):
+    def __init__(self, data_dir: Path, **options):
         self.data_dir = data_dir
+        self.options = options
         self.server = None
         self.start()
 
     def start(self):
-        self.server = make_server(self.data_dir)
+        self.server = make_server(self.data_dir, **self.options)
         threading.Thread(target=self.server.serve_forever, daemon=True).start()
 
     def stop(self):
@@ -264,6 +265,25 @@ def test_drop_a_file_reorder_and_remove(three_shapes, page):
     expect(page.locator("#shape-list li")).to_have_count(3)
     assert names() == SAMPLES
     expect(page.locator("#stale-note")).to_be_hidden()
+
+
+def test_upload_limit(browser, tmp_path):
+    """Too large a file gets the server's 413 message in the page (checked before sending it)."""
+    big = next(p for p in BAD if p.name == "stanford-bunny.obj")
+    app = App(tmp_path, max_upload=2**20)
+    try:
+        o = open_page(browser, app)
+        o.page.locator("#file-input").set_input_files(str(big))
+        size = big.stat().st_size
+        expect(o.page.locator("#shape-error")).to_have_text(
+            f"{big.name}: {size / 2**20:.4g} MB is over the 1 MB upload limit; start the server with --max-upload-mb")
+        # the server says the same to a client that sends it anyway
+        r = o.page.request.post(app.url + "api/shapes?name=" + big.name, data=big.read_bytes())
+        assert r.status == 413 and r.json()["error"] == o.page.locator("#shape-error").inner_text()
+        assert o.errors == []
+        o.page.context.close()
+    finally:
+        app.stop()
 
 
 def test_weights_mode_rules_are_explained(three_shapes, page):

@@ -232,7 +232,11 @@ async function upload(files: FileList | File[]) {
   const errors: string[] = [];
   for (const f of Array.from(files)) {
     if (server && f.size > server.max_upload) {
-      errors.push(`${f.name}: ${(f.size / 2 ** 20).toFixed(0)} MB is over the ${(server.max_upload / 2 ** 20).toFixed(0)} MB upload limit`);
+      // the server's own message (a body that large may be cut off before its answer arrives)
+      const mb = (x: number) => String(Number((x / 2 ** 20).toPrecision(4)));
+      const [size, most] =
+        mb(f.size) !== mb(server.max_upload) ? [`${mb(f.size)} MB`, `${mb(server.max_upload)} MB`] : [`${f.size} bytes`, `${server.max_upload}-byte`];
+      errors.push(`${f.name}: ${size} is over the ${most} upload limit; start the server with --max-upload-mb`);
       continue;
     }
     try {
@@ -731,7 +735,7 @@ function renderAnimationControls() {
   timeSlider.disabled = off || K < 2;
   ($("record-video") as HTMLButtonElement).disabled = off || K < 2 || jobRunning;
   ($("export-glb") as HTMLButtonElement).disabled = off;
-  document.querySelector<HTMLLabelElement>('label[for="load-keys"]')!.classList.toggle("disabled", off);
+  $("load-keys-label").classList.toggle("disabled", off);
   $("play-hint").textContent =
     ui.method === "average" ? "The average method ignores weights: animation is off." : K < 2 ? "Play, scrub and video need two keys or more." : "";
   playButton.textContent = playing ? "❚❚ pause" : "▶ play";
@@ -985,6 +989,9 @@ let firstLoad = true;
 async function applyState(s: State) {
   server = s;
   ui = restore(s.ui);
+  // a project from elsewhere may carry correspondence settings but no form values of ours
+  const used = (s as State & { correspondence?: Record<string, unknown> | null }).correspondence;
+  if (!(s.ui && "correspondence" in s.ui) && used) ui.correspondence = restore({ correspondence: used }).correspondence;
   const sel = $("sample-select") as HTMLSelectElement;
   sel.replaceChildren(...s.samples.map((n) => new Option(n, n)));
   $("formats-hint").textContent = `Formats: ${s.formats.join(" ")}; closed genus-0 meshes (no holes or handles); up to ${Math.round(s.max_upload / 2 ** 20)} MB each.`;
