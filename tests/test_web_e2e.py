@@ -357,6 +357,18 @@ def test_ngon_arrow_keys_move_the_point(three_shapes, page):
     assert np.allclose(p - start, [0.1, -0.02], atol=1e-9)
     exact, _ = shown_weights(page)
     assert np.abs(exact - wachspress(p, 3)).max() < 1e-12
+    # a drag moves the point with the pointer
+    svg = page.locator("#picker-host svg.ngon")
+    to_client = """([x, y]) => { const s = document.querySelector('#picker-host svg.ngon');
+        const q = new DOMPoint(x, -y).matrixTransform(s.getScreenCTM()); return [q.x, q.y]; }"""
+    page.mouse.move(*page.evaluate(to_client, [0.0, 0.5]))
+    page.mouse.down()
+    for k in range(1, 6):
+        page.mouse.move(*page.evaluate(to_client, [-0.06 * k, 0.5 - 0.1 * k]))
+    page.mouse.up()
+    assert np.abs(shown_point(page) - [-0.3, 0.0]).max() < 0.02
+    assert np.abs(shown_weights(page)[0] - wachspress(shown_point(page), 3)).max() < 1e-12
+    assert svg.is_visible()
 
 
 def test_gpu_blend_matches_the_server_blend(three_shapes, page):
@@ -375,6 +387,14 @@ def test_gpu_blend_matches_the_server_blend(three_shapes, page):
         mask = lambda im: np.abs(im - background).sum(axis=2) > 20
         differ = (mask(gpu) != mask(cpu)).sum()
         assert mask(gpu).sum() > 2000 and differ < 0.01 * mask(gpu).sum(), (method, differ)
+    # rigid: the page asks the server for the positions and draws them
+    with page.expect_response(lambda r: r.url.endswith("api/blend") and r.request.post_data_json["method"] == "rigid") as r:
+        set_method(page, "rigid")
+    assert r.value.ok and r.value.request.post_data_json["format"] == "positions"
+    page.wait_for_function("window.multimorph.viewer.rigid === true")
+    expect(page.locator("#blend-message")).to_have_text("")
+    set_method(page, "relative")
+    page.wait_for_function("window.multimorph.viewer.rigid === false")
 
 
 def test_sliders_and_the_base_weight(three_shapes, page):
