@@ -31,7 +31,7 @@ def main():
     ap.add_argument("-o", "--output", default=str(Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"))
     ap.add_argument("--grid", default="ico:4")
     ap.add_argument("--samples", default="cube,sphere,cylinder")
-    ap.add_argument("--point", default="-0.15,-0.05", help="the N-gon point x,y")
+    ap.add_argument("--point", default="-0.45,-0.1", help="the N-gon point x,y")
     args = ap.parse_args()
     x, y = (float(v) for v in args.point.split(","))
     with tempfile.TemporaryDirectory() as data:
@@ -58,6 +58,8 @@ def main():
                     [x, y],
                 )
                 page.mouse.click(cx, cy)
+                expect(page.locator("#save-status")).to_have_text("saved")
+                page.locator("#view").focus()  # not the picker: no focus ring in the picture
                 page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
                 Path(args.output).parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=args.output)

@@ -41,6 +41,11 @@ export class PolygonPicker {
     const N = names.length;
     const C = polygonCorners(N);
     this.shape.setAttribute("points", C.map(([x, y]) => `${x},${-y}`).join(" "));
+    // fit the view to the polygon (a triangle is lower than it is wide), with room for the labels
+    const xs = C.map((c) => c[0]);
+    const ys = C.map((c) => -c[1]);
+    const [x0, x1, y0, y1] = [Math.min(...xs) - 0.65, Math.max(...xs) + 0.65, Math.min(...ys) - 0.2, Math.max(...ys) + 0.2];
+    this.svg.setAttribute("viewBox", `${x0} ${y0} ${x1 - x0} ${y1 - y0}`);
     this.labels.replaceChildren();
     C.forEach(([x, y], i) => {
       this.labels.append(el("circle", { cx: x, cy: -y, r: 0.03, class: "ngon-corner" }));
