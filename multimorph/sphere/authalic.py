@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import dijkstra
 
 from ..errors import MeshTopologyError
@@ -50,6 +51,9 @@ MARGIN = (0.02, 0.1)
 POLISH_MOVES = 1_000_000
 # sweeps over all vertices after a stretch step that gained little
 UNBLOCK_SWEEPS = 3
+# at most this many global Newton steps once the sweeps stall, starting with this Levenberg damping
+NEWTON_STEPS = 15
+NEWTON_DAMPING = 1e-3
 
 
 # ---------------------------------------------------------------- small geometry helpers
@@ -105,9 +109,54 @@ def _frames(X):
 # ---------------------------------------------------------------- linear solvers
 
 
-class _Factor(Factor):
-    """A sparse factor of an SPD matrix (k, k) (`sparse.Factor`: SuperLU without pivoting, in a
-    nested-dissection order of its unknowns when order (k,) is given)."""
+class _Factor:
+    """A sparse factor of an SPD matrix A (k, k): SuperLU without pivoting in a nested-dissection
+    order of the unknowns when order (k,) is given and A is large (`sparse.Factor`), else a
+    Cholesky factor by cholespy (SuperLU with partial pivoting if cholespy is missing). The chart
+    matrices are definite only up to round-off on meshes with near-degenerate faces, where LU
+    without pivoting can lose the solution: its first solve is verified, and if the residual is not
+    small the matrix is factored by cholespy instead."""
+
+    def __init__(self, A, order=None):
+        self._A = A.tocsr()
+        self.n = A.shape[0]
+        self._lu = self._chol = None
+        self._unchecked = False
+        if order is not None and self.n >= ND_MIN_SIZE:
+            self._lu = Factor(self._A, order)
+            self._unchecked = True
+            return
+        self._cholesky()
+
+    def _cholesky(self):
+        self._lu = None
+        try:
+            import cholespy
+        except ImportError:  # pragma: no cover - cholespy is optional
+            self._lu = sla.splu(self._A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+            return
+        low = sp.tril(self._A).tocoo()
+        self._chol = cholespy.CholeskySolverD(self.n, low.row.astype(np.int32), low.col.astype(np.int32),
+                                              low.data.astype(np.float64), cholespy.MatrixType.COO)
+
+    def solve(self, B):
+        B = np.ascontiguousarray(B, dtype=np.float64)
+        if self._chol is None:
+            X = self._lu.solve(B)
+            if not self._unchecked:
+                return X
+            self._unchecked = False
+            with np.errstate(all="ignore"):
+                R = self._A @ X - B
+                good = np.all(np.isfinite(X)) and np.linalg.norm(R) <= 1e-8 * max(np.linalg.norm(B), 1e-300)
+            if good:
+                return X
+            self._cholesky()
+            if self._chol is None:  # pragma: no cover
+                return self._lu.solve(B)
+        X = np.zeros_like(B)
+        self._chol.solve(B, X)
+        return X
 
 
 def _pcg(A, B, X, factor, rtol, max_iter):
@@ -430,6 +479,54 @@ def _relax(S, F, target, color, active, backtracks=6):
     return S
 
 
+def _energy(S, F, target):
+    """sum t (σ + 1/σ) over the faces (σ = solid angle / target t): minimal (2 sum t) at equal
+    area, infinite once a face folds."""
+    sigma = solid_angles(S, F) / target
+    return float(np.sum(target * (sigma + 1.0 / sigma))) if np.all(sigma > 0) else np.inf
+
+
+def _newton_step(S, F, target, damping, order=None, tries=8):
+    """One damped Gauss-Newton step of all vertices at once on sum t (σ + 1/σ), the energy `_relax`
+    lowers vertex by vertex. σ of a face moves with its determinant to first order, so its gradient
+    in the tangent frames of its corners is g = (σ / det) (e_k . (b x c)); with J (m, 2n) stacking
+    them, the step solves (Jᵀ D J + damping diag) δ = -Jᵀ t (1 - 1/σ²), D = 2 t / σ³, and is kept
+    only as far as `foldfree.largest_safe_step` allows and if the energy drops; otherwise the damping
+    grows tenfold and the step is tried again. Returns (S, damping for the next step)."""
+    n, m = len(S), len(F)
+    sigma = solid_angles(S, F) / target
+    det = foldfree.orientation(S, F)
+    e1, e2 = _frames(S)
+    face = np.arange(m)
+    rows, cols, vals = [], [], []
+    scale = sigma / det
+    for k in range(3):
+        v = F[:, k]
+        nrm = np.cross(S[F[:, (k + 1) % 3]], S[F[:, (k + 2) % 3]])
+        rows += [face, face]
+        cols += [2 * v, 2 * v + 1]
+        vals += [scale * np.einsum("ij,ij->i", e1[v], nrm), scale * np.einsum("ij,ij->i", e2[v], nrm)]
+    J = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, 2 * n))
+    H = (J.T @ sp.diags(2.0 * target / sigma ** 3) @ J).tocsr()
+    grad = J.T @ (target * (1.0 - 1.0 / sigma ** 2))
+    diag = H.diagonal()
+    dof_order = None if order is None else np.stack([2 * order, 2 * order + 1], axis=1).ravel()
+    e0 = _energy(S, F, target)
+    for _ in range(tries):
+        A = H + sp.diags(damping * diag + 1e-12 * diag.mean() + 1e-300)
+        try:
+            delta = -_Factor(A, dof_order).solve(grad)
+        except (ValueError, RuntimeError):
+            delta = None
+        if delta is not None and np.all(np.isfinite(delta)):
+            C = _normalize(S + delta[0::2, None] * e1 + delta[1::2, None] * e2)
+            S_new = foldfree.largest_safe_step(S, C, F)
+            if _energy(S_new, F, target) < e0:
+                return S_new, max(damping / 3.0, 1e-6)
+        damping *= 10.0
+    return S, damping
+
+
 def _distortion(S, F, target):
     return float(np.mean(np.abs(np.log(solid_angles(S, F) / target))))
 
@@ -525,17 +622,32 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         stalled = stalled + 1 if d > 0.97 * d_start else 0
         advance(d)
     # what the stretch steps leave is mostly a checkerboard between neighbouring faces, which
-    # they hardly see; vertex-by-vertex relaxation removes it
+    # they hardly see; vertex-by-vertex relaxation removes it. Where sweeps stop paying (the thin
+    # faces of a long shape's map need coordinated moves of many vertices), Newton steps of all
+    # vertices at once on the same energy take over.
     everyone = np.ones(n, dtype=bool)
-    for _ in range(max(30, POLISH_MOVES // n)):
-        if d <= tol:
-            break
+    sweeps = max(30, POLISH_MOVES // n)
+    damping = NEWTON_DAMPING
+    newtons = 0
+    while d > tol and sweeps > 0:
         S = _relax(S, F, target, color, everyone)
+        sweeps -= 1
         d_new = _distortion(S, F, target)
-        if d_new > 0.998 * d:
+        if d_new <= 0.99 * d:
             d = d_new
+            advance(d)
+            continue
+        d = min(d, d_new)
+        if newtons == NEWTON_STEPS:
             break
-        d = d_new
+        newtons += 1
+        S_new, damping = _newton_step(S, F, target, damping, order)
+        d_new = _distortion(S_new, F, target)
+        if not d_new < 0.995 * d:
+            if d_new < d:
+                S, d = S_new, d_new
+            break
+        S, d = S_new, d_new
         advance(d)
     # every step above keeps the map fold-free; say so loudly if that ever failed
     if np.any(foldfree.orientation(S, F) <= 0.0) or abs(solid_angles(S, F).sum() - 4.0 * np.pi) > 1e-6 * 4.0 * np.pi:
