@@ -615,6 +615,9 @@ def test_view_keys_wireframe_and_help(three_shapes, page):
     expect(help_dialog).to_be_hidden()
     page.keyboard.press("?")
     expect(help_dialog).to_be_visible()
+    page.keyboard.press("Tab")  # the focus stays in the modal dialog
+    page.keyboard.press("Tab")
+    expect(page.get_by_role("button", name="close")).to_be_focused()
     page.get_by_role("button", name="close").click()
     expect(help_dialog).to_be_hidden()
     page.get_by_role("button", name="help (?)").click()

@@ -694,7 +694,12 @@ function renderKeys() {
     const td1 = document.createElement("td");
     td1.textContent = fmtTime(k.time);
     const td2 = document.createElement("td");
-    td2.textContent = k.weights.map((w, i) => `${nm[i] ?? i} ${pct(w)}`).join(", ");
+    k.weights.forEach((w, i) => {
+      const pair = document.createElement("span");
+      pair.className = "pair";
+      pair.textContent = `${nm[i] ?? i} ${pct(w)}`;
+      td2.append(...(i ? [", ", pair] : [pair]));
+    });
     tr.append(td0, td1, td2);
     const show = () => {
       pause();
@@ -968,8 +973,13 @@ document.addEventListener("keydown", (e) => {
     toggleHelp();
     return;
   }
-  if (e.key === "Escape" && !help.hidden) {
-    toggleHelp(false);
+  if (!help.hidden) {
+    // a modal dialog: Escape closes it, the focus stays inside
+    if (e.key === "Escape") toggleHelp(false);
+    else if (e.key === "Tab") {
+      e.preventDefault();
+      $("help-close").focus();
+    }
     return;
   }
   // view keys only where they mean nothing else: on the canvas or on the page itself
