@@ -420,6 +420,37 @@ def test_sliders_and_the_base_weight(three_shapes, page):
     set_mode(page, "N-gon")
 
 
+def test_weighted_refuses_zero_weights_with_the_library_message(three_shapes, page):
+    from multimorph.blend.methods import linear_coefficients
+
+    set_mode(page, "sliders")
+    set_method(page, "weighted")
+    for name in SAMPLES:
+        page.get_by_role("slider", name=f"weight of {name}").fill("0")
+    with pytest.raises(multimorph.MultimorphError) as err:
+        linear_coefficients(np.zeros(3), "weighted")
+    expect(page.locator("#blend-message")).to_have_text(str(err.value))
+    page.get_by_role("slider", name="weight of sphere").fill("50")
+    expect(page.locator("#blend-message")).to_have_text("")
+    set_method(page, "relative")
+    set_mode(page, "N-gon")
+
+
+def test_bad_grid_shows_the_server_error(three_shapes, page):
+    page.get_by_role("button", name="1 · Objects").click()
+    page.get_by_label("grid").fill("hex:9")
+    page.get_by_label("grid").press("Tab")
+    page.get_by_role("button", name="run correspondence").click()
+    r = page.request.post(three_shapes.url + "api/correspond", data={
+        "correspondence": "remesh", "grid": "hex:9", "max_error": None, "max_vertices": None, "align": None})
+    assert r.status == 400
+    expect(page.locator("#corr-error")).to_have_text(r.json()["error"])
+    assert "hex:9" in r.json()["error"]
+    page.get_by_label("grid").fill(GRID)
+    page.get_by_label("grid").press("Tab")
+    wait_saved(page)
+
+
 def test_average_disables_weights_and_animation(three_shapes, page):
     goto_blend(page)
     set_method(page, "average")
