@@ -1,104 +1,25 @@
-// The page: wires the controls to the session state (state.ts), the server (api.ts), the 3D view
-// (viewer.ts) and the weight pickers (ngon.ts, tetra.ts, keys.ts). One render function per part of
-// the page; every change goes through `changed()`, which redraws and saves.
+// The page: wires the controls to the session (store.ts, state.ts), the server (api.ts), the 3D
+// view (viewer.ts), the weight pickers (ngon.ts, tetra.ts) and the animation panel (animation.ts).
+// One render function per part of the page; every change goes through `changed()`, which redraws
+// and saves.
 import "./style.css";
 import * as api from "./api";
-import type { Compatible, Shape, State } from "./api";
-import { INTERPOLATIONS, addKey, fmtTime, weightsAt, type Interpolation } from "./keys";
+import type { Shape, State } from "./api";
+import { renderAnimationControls, renderKeys } from "./animation";
 import { PolygonPicker } from "./ngon";
-import { defaults, restore, type Mode, type UiState } from "./state";
+import { restore, type Mode } from "./state";
+import {
+  $, activeMode, currentWeights, download, flushSave, hooks, job, modeProblem, pct, save, saveDone, server, set,
+  setServer, setSet, setUi, setWeights, shapeCount, showError, ui,
+} from "./store";
 import { TetraPicker } from "./tetra";
 import { Viewer } from "./viewer";
 import { linearCoefficients, polygonPoint, snapToPolygon, tetraWeights, wachspress, type Method } from "./weights";
 
-const $ = <T extends HTMLElement = HTMLElement>(id: string) => document.getElementById(id) as T;
-
-let ui: UiState = defaults();
-let server: State | null = null;
-/** The compatible set on screen: its ids and names in set order (null until one is loaded). */
-let set: { ids: string[]; names: string[]; compatible: Compatible } | null = null;
 
 const viewer = new Viewer($("view") as HTMLCanvasElement);
 const ngon = new PolygonPicker("N-gon weight picker: click or drag, or arrow keys to move the point");
 const tetra = new TetraPicker();
-
-// ------------------------------------------------------------------ saving the session
-
-let saveTimer: number | undefined;
-let savePending = false;
-
-function save() {
-  savePending = true;
-  $("save-status").textContent = "saving…";
-  window.clearTimeout(saveTimer);
-  saveTimer = window.setTimeout(flushSave, 400);
-}
-
-async function flushSave() {
-  window.clearTimeout(saveTimer);
-  if (!savePending) return;
-  savePending = false;
-  try {
-    await api.putUi(ui);
-    if (!savePending) $("save-status").textContent = "saved";
-  } catch (e) {
-    $("save-status").textContent = `not saved: ${(e as Error).message}`;
-  }
-}
-
-window.addEventListener("pagehide", () => {
-  if (savePending) void api.putUi(ui, true);
-});
-
-// ------------------------------------------------------------------ helpers
-
-function showError(id: string, e: unknown) {
-  $(id).textContent = e ? (e instanceof Error ? e.message : String(e)) : "";
-}
-
-function download(blob: Blob, name: string) {
-  const a = document.createElement("a");
-  a.href = URL.createObjectURL(blob);
-  a.download = name;
-  document.body.append(a);
-  a.click();
-  a.remove();
-  setTimeout(() => URL.revokeObjectURL(a.href), 10_000);
-}
-
-const pct = (w: number) => `${(100 * w).toFixed(1)} %`;
-
-function shapeCount(): number {
-  return set ? set.ids.length : server?.shapes.length ?? 0;
-}
-
-/** The names the weights refer to: the set's, else the current shapes'. */
-function names(): string[] {
-  return set ? set.names : server?.shapes.map((s) => s.name) ?? [];
-}
-
-function modeProblem(mode: Mode, n: number): string | null {
-  if (mode === "ngon" && n < 3) return `The N-gon needs 3 or more shapes; there ${n === 1 ? "is" : "are"} ${n}. Sliders are used instead.`;
-  if (mode === "tetra" && n !== 4) return `The tetrahedron needs exactly 4 shapes; there ${n === 1 ? "is" : "are"} ${n}. ${n >= 3 ? "The N-gon" : "Sliders"} can be used instead.`;
-  return null;
-}
-
-/** The weights mode in use: the chosen one, or sliders when its count rule is not met. */
-function activeMode(): Mode {
-  return modeProblem(ui.mode, shapeCount()) ? "sliders" : ui.mode;
-}
-
-/** Current weights in set order (a shape without a stored weight gets 1/N). */
-function currentWeights(): number[] {
-  if (!set) return [];
-  const N = set.ids.length;
-  return set.ids.map((id) => ui.weights[id] ?? 1 / N);
-}
-
-function setWeights(w: number[]) {
-  if (!set) return;
-  set.ids.forEach((id, i) => (ui.weights[id] = w[i]));
-}
 
 // ------------------------------------------------------------------ blending
 
@@ -178,7 +99,7 @@ function renderShapes() {
     li.append(name, info, up, down, del);
     list.append(li);
   });
-  $("run-correspondence").toggleAttribute("disabled", shapes.length < 2 || jobRunning);
+  $("run-correspondence").toggleAttribute("disabled", shapes.length < 2 || job.running);
   $("run-correspondence").title = shapes.length < 2 ? "add at least two shapes" : "";
 }
 
@@ -194,7 +115,7 @@ function button(text: string, label: string, onClick: () => void, disabled = fal
 }
 
 async function refresh() {
-  server = await api.getState();
+  setServer(await api.getState());
   renderShapes();
   renderModes();
   renderCompatible();
@@ -338,13 +259,12 @@ function readCorrespondenceForm() {
 for (const id of ["corr-kind", "corr-grid", "corr-max-error", "corr-max-vertices", "corr-align"])
   $(id).addEventListener("change", readCorrespondenceForm);
 
-let jobRunning = false;
 
 async function pollJob(kind: "correspond" | "video") {
   const bar = $(kind === "correspond" ? "progress" : "video-progress") as HTMLProgressElement;
   const text = $(kind === "correspond" ? "progress-text" : "video-status");
   bar.hidden = false;
-  jobRunning = true;
+  job.running = true;
   renderShapes();
   renderAnimationControls();
   try {
@@ -377,7 +297,7 @@ async function pollJob(kind: "correspond" | "video") {
   } catch (e) {
     showError(kind === "correspond" ? "corr-error" : "video-status", e);
   } finally {
-    jobRunning = false;
+    job.running = false;
     renderShapes();
     renderAnimationControls();
   }
@@ -443,14 +363,14 @@ async function setOverlay(id: string | null) {
 async function loadSet() {
   const c = server?.compatible ?? null;
   if (!c) {
-    set = null;
+    setSet(null);
     viewer.clearMesh();
     renderView();
     return;
   }
   const mesh = await api.getMesh("api/compatible.bin");
   const sameSet = !!set && set.ids.join() === c.shape_ids.join();
-  set = { ids: c.shape_ids.slice(), names: c.names.slice(), compatible: c };
+  setSet({ ids: c.shape_ids.slice(), names: c.names.slice(), compatible: c });
   viewer.setMorphSet(mesh);
   // the saved camera after a reload, the current one for the same shapes, else fit the new set
   if (ui.camera && (firstLoad || sameSet)) viewer.cameraState = ui.camera;
@@ -662,238 +582,6 @@ $("save-mesh").addEventListener("click", async () => {
   }
 });
 
-// ------------------------------------------------------------------ blend screen: animation
-
-const keyTime = $("key-time") as HTMLInputElement;
-const timeSlider = $("time") as HTMLInputElement;
-const playButton = $("play") as HTMLButtonElement;
-const interp = $("interpolation") as HTMLSelectElement;
-let playing = false;
-
-function keysBody() {
-  return { interpolation: ui.interpolation, times: ui.keys.list.map((k) => k.time), weights: ui.keys.list.map((k) => k.weights) };
-}
-
-function renderKeys() {
-  const body = ($("key-table") as HTMLTableElement).tBodies[0];
-  const ticked = new Set(Array.from(body.querySelectorAll<HTMLInputElement>("input:checked")).map((b) => b.dataset.time));
-  body.replaceChildren();
-  const nm = names();
-  ui.keys.list.forEach((k) => {
-    const tr = document.createElement("tr");
-    tr.tabIndex = 0;
-    tr.setAttribute("aria-label", `show the blend of the key at ${fmtTime(k.time)} s`);
-    const td0 = document.createElement("td");
-    const box = document.createElement("input");
-    box.type = "checkbox";
-    box.dataset.time = String(k.time);
-    box.checked = ticked.has(String(k.time));
-    box.setAttribute("aria-label", `select key at ${fmtTime(k.time)} s`);
-    box.addEventListener("click", (e) => e.stopPropagation());
-    td0.append(box);
-    const td1 = document.createElement("td");
-    td1.textContent = fmtTime(k.time);
-    const td2 = document.createElement("td");
-    k.weights.forEach((w, i) => {
-      const pair = document.createElement("span");
-      pair.className = "pair";
-      pair.textContent = `${nm[i] ?? i} ${pct(w)}`;
-      td2.append(...(i ? [", ", pair] : [pair]));
-    });
-    tr.append(td0, td1, td2);
-    const show = () => {
-      pause();
-      ui.time = k.time;
-      setWeights(k.weights);
-      changed();
-    };
-    tr.addEventListener("click", show);
-    tr.addEventListener("keydown", (e) => {
-      if (e.key === "Enter" || e.key === " ") {
-        e.preventDefault();
-        show();
-      }
-    });
-    if (Math.abs(ui.time - k.time) < 1e-9) tr.classList.add("current");
-    body.append(tr);
-  });
-  $("no-keys").hidden = ui.keys.list.length > 0;
-  keyTime.value = String(ui.nextKeyTime);
-  interp.value = ui.interpolation;
-  const K = ui.keys.list;
-  if (K.length) {
-    timeSlider.min = String(K[0].time);
-    timeSlider.max = String(K.length > 1 ? K[K.length - 1].time : K[0].time + 1);
-  }
-  timeSlider.value = String(ui.time);
-  $("time-readout").textContent = `${fmtTime(ui.time)} s`;
-  renderAnimationControls();
-}
-
-function renderAnimationControls() {
-  const off = ui.method === "average" || !set;
-  const K = ui.keys.list.length;
-  for (const id of ["key-time", "add-key", "interpolation", "load-keys", "video-fps", "video-size"]) ($(id) as HTMLInputElement).disabled = off;
-  ($("remove-keys") as HTMLButtonElement).disabled = off || K === 0;
-  ($("save-keys") as HTMLButtonElement).disabled = off || K === 0;
-  playButton.disabled = off || K < 2;
-  timeSlider.disabled = off || K < 2;
-  ($("record-video") as HTMLButtonElement).disabled = off || K < 2 || jobRunning;
-  ($("export-glb") as HTMLButtonElement).disabled = off;
-  $("load-keys-label").classList.toggle("disabled", off);
-  $("play-hint").textContent =
-    ui.method === "average" ? "The average method ignores weights: animation is off." : K < 2 ? "Play, scrub and video need two keys or more." : "";
-  playButton.textContent = playing ? "❚❚ pause" : "▶ play";
-  playButton.setAttribute("aria-label", playing ? "pause" : "play");
-}
-
-$("add-key").addEventListener("click", () => {
-  if (!set) return;
-  const t = Number(keyTime.value);
-  if (keyTime.value.trim() === "") return showError("key-message", "key time: give a number of seconds");
-  const err = addKey(ui.keys.list, { time: t, weights: currentWeights() });
-  showError("key-message", err);
-  if (!err) {
-    ui.keys.ids = set.ids.slice();
-    ui.time = t;
-    const last = ui.keys.list[ui.keys.list.length - 1].time;
-    ui.nextKeyTime = Math.round((Math.max(last, t) + 1) * 1000) / 1000;
-    changed({ picker: false });
-  }
-});
-
-keyTime.addEventListener("change", () => {
-  const t = Number(keyTime.value);
-  if (Number.isFinite(t)) {
-    ui.nextKeyTime = t;
-    save();
-  }
-});
-
-$("remove-keys").addEventListener("click", () => {
-  const body = ($("key-table") as HTMLTableElement).tBodies[0];
-  const drop = new Set(Array.from(body.querySelectorAll<HTMLInputElement>("input:checked")).map((b) => Number(b.dataset.time)));
-  if (!drop.size) return showError("key-message", "tick the keys to remove first");
-  ui.keys.list = ui.keys.list.filter((k) => !drop.has(k.time));
-  showError("key-message", null);
-  if (ui.keys.list.length < 2) pause();
-  changed({ picker: false });
-});
-
-interp.addEventListener("change", () => {
-  ui.interpolation = interp.value as Interpolation;
-  showAt(ui.time);
-});
-
-/** Show the animation's blend at time t. */
-function showAt(t: number) {
-  ui.time = t;
-  if (ui.keys.list.length) setWeights(weightsAt(ui.keys.list, t, ui.interpolation));
-  changed();
-}
-
-timeSlider.addEventListener("input", () => {
-  pause();
-  showAt(Number(timeSlider.value));
-});
-
-let lastFrame = 0;
-function tick(now: number) {
-  if (!playing) return;
-  const K = ui.keys.list;
-  const t0 = K[0].time;
-  const t1 = K[K.length - 1].time;
-  let t = ui.time + (now - lastFrame) / 1000;
-  lastFrame = now;
-  if (t > t1) t = t0 + ((t - t0) % (t1 - t0));
-  ui.time = t;
-  setWeights(weightsAt(K, t, ui.interpolation));
-  renderPicker();
-  updateBlend();
-  timeSlider.value = String(t);
-  $("time-readout").textContent = `${fmtTime(t)} s`;
-  requestAnimationFrame(tick);
-}
-
-function play() {
-  if (ui.keys.list.length < 2 || ui.method === "average") return;
-  playing = true;
-  const K = ui.keys.list;
-  if (ui.time < K[0].time || ui.time >= K[K.length - 1].time) ui.time = K[0].time;
-  lastFrame = performance.now();
-  renderAnimationControls();
-  requestAnimationFrame(tick);
-}
-
-function pause() {
-  if (!playing) return;
-  playing = false;
-  renderAnimationControls();
-  changed();
-}
-
-playButton.addEventListener("click", () => (playing ? pause() : play()));
-
-$("save-keys").addEventListener("click", async () => {
-  showError("key-message", null);
-  try {
-    download(await api.postBlob("api/keys/xml", keysBody()), "keys.xml");
-  } catch (e) {
-    showError("key-message", e);
-  }
-});
-
-$("load-keys").addEventListener("change", async (e) => {
-  const input = e.target as HTMLInputElement;
-  const f = input.files?.[0];
-  input.value = "";
-  if (!f || !set) return;
-  showError("key-message", null);
-  try {
-    const k = await api.parseKeys(await f.text());
-    if (k.weights.length && k.weights[0].length !== set.ids.length)
-      throw new Error(`${f.name}: the keys have ${k.weights[0].length} weights but ${set.ids.length} shapes are in use`);
-    pause();
-    ui.keys = { ids: set.ids.slice(), list: k.times.map((t, i) => ({ time: t, weights: k.weights[i] })) };
-    if ((INTERPOLATIONS as readonly string[]).includes(k.interpolation)) ui.interpolation = k.interpolation as Interpolation;
-    $("key-message").textContent = `loaded ${k.times.length} keys from ${f.name}`;
-    showAt(k.times[0] ?? 0);
-  } catch (err) {
-    showError("key-message", err);
-  }
-});
-
-const videoSize = $("video-size") as HTMLSelectElement;
-const videoFps = $("video-fps") as HTMLInputElement;
-videoSize.addEventListener("change", () => {
-  ui.video.size = videoSize.value;
-  save();
-});
-videoFps.addEventListener("change", () => {
-  ui.video.fps = Math.max(1, Math.min(120, Number(videoFps.value) || 30));
-  save();
-});
-
-$("record-video").addEventListener("click", async () => {
-  $("video-status").textContent = "";
-  try {
-    await api.startVideo({ keys: keysBody(), method: ui.method, use_base_weight: ui.useBaseWeight, fps: ui.video.fps, size: ui.video.size });
-    await pollJob("video");
-  } catch (e) {
-    showError("video-status", e);
-  }
-});
-
-$("export-glb").addEventListener("click", async () => {
-  $("video-status").textContent = "";
-  try {
-    const keys = ui.keys.list.length >= 2 ? keysBody() : null;
-    download(await api.postBlob("api/export", { keys, method: ui.method, use_base_weight: ui.useBaseWeight }), "multimorph.glb");
-  } catch (e) {
-    showError("video-status", e);
-  }
-});
-
 // ------------------------------------------------------------------ project file
 
 $("project-export").addEventListener("click", async () => {
@@ -994,11 +682,13 @@ document.addEventListener("keydown", (e) => {
 
 // ------------------------------------------------------------------ start
 
+Object.assign(hooks, { changed, renderPicker, updateBlend, pollJob });
+
 let firstLoad = true;
 
 async function applyState(s: State) {
-  server = s;
-  ui = restore(s.ui);
+  setServer(s);
+  setUi(restore(s.ui));
   // a project from elsewhere may carry correspondence settings but no form values of ours
   const used = (s as State & { correspondence?: Record<string, unknown> | null }).correspondence;
   if (!(s.ui && "correspondence" in s.ui) && used) ui.correspondence = restore({ correspondence: used }).correspondence;
@@ -1012,19 +702,18 @@ async function applyState(s: State) {
   renderCorrespondenceForm();
   renderCompatible();
   meshFormat.value = ui.meshFormat;
-  videoSize.value = ui.video.size;
-  videoFps.value = String(ui.video.fps);
+  ($("video-size") as HTMLSelectElement).value = ui.video.size;
+  ($("video-fps") as HTMLInputElement).value = String(ui.video.fps);
   viewer.wireframe = ui.wireframe;
   wire.checked = ui.wireframe;
-  set = null;
+  setSet(null);
   await loadSet();
   firstLoad = false;
   if (ui.overlay) await setOverlay(ui.overlay);
   renderPicker();
   renderKeys();
   updateBlend();
-  $("save-status").textContent = "saved";
-  savePending = false;
+  saveDone();
   if (s.job?.state === "running") void pollJob(s.job.kind);
 }
 
