@@ -393,6 +393,16 @@ def test_gpu_blend_matches_the_server_blend(three_shapes, page):
     assert r.value.ok and r.value.request.post_data_json["format"] == "positions"
     page.wait_for_function("window.multimorph.viewer.rigid === true")
     expect(page.locator("#blend-message")).to_have_text("")
+    # quick moves: the view ends with the server's rigid blend of the last weights
+    page.locator("#picker-host svg.ngon").focus()
+    for _ in range(8):
+        page.keyboard.press("ArrowRight")
+    page.wait_for_load_state("networkidle")
+    same = page.evaluate("""async () => { const m = window.multimorph;
+        const P = await m.api.blendPositions({weights: m.weights, method: 'rigid', use_base_weight: false});
+        const shown = m.viewer.mesh.geometry.getAttribute('position').array;
+        return P.length === shown.length && P.every((x, i) => x === shown[i]); }""")
+    assert same
     set_method(page, "relative")
     page.wait_for_function("window.multimorph.viewer.rigid === false")
 

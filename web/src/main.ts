@@ -23,8 +23,25 @@ const tetra = new TetraPicker();
 
 // ------------------------------------------------------------------ blending
 
-let rigidTimer: number | undefined;
-let rigidSeq = 0;
+// The server computes rigid blends: one request at a time, then the latest weights asked for
+// meanwhile (so dragging and playback keep updating, and the last answer is the last request)
+let rigidBusy = false;
+let rigidWanted: { weights: number[]; use_base_weight: boolean } | null = null;
+
+async function pumpRigid() {
+  rigidBusy = true;
+  while (rigidWanted) {
+    const req = rigidWanted;
+    rigidWanted = null;
+    try {
+      const P = await api.blendPositions({ ...req, method: "rigid" });
+      if (ui.method === "rigid") viewer.setPositions(P);
+    } catch (e) {
+      showError("blend-message", e);
+    }
+  }
+  rigidBusy = false;
+}
 
 function updateBlend() {
   renderReadout();
@@ -32,17 +49,8 @@ function updateBlend() {
   const w = currentWeights();
   showError("blend-message", null);
   if (ui.method === "rigid") {
-    // the server computes rigid blends; ask at most every 120 ms, keep only the latest answer
-    window.clearTimeout(rigidTimer);
-    rigidTimer = window.setTimeout(async () => {
-      const seq = ++rigidSeq;
-      try {
-        const P = await api.blendPositions({ weights: w, method: "rigid", use_base_weight: ui.useBaseWeight });
-        if (seq === rigidSeq) viewer.setPositions(P);
-      } catch (e) {
-        showError("blend-message", e);
-      }
-    }, 120);
+    rigidWanted = { weights: w, use_base_weight: ui.useBaseWeight };
+    if (!rigidBusy) void pumpRigid();
     return;
   }
   try {
