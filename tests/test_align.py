@@ -124,11 +124,14 @@ def test_maps_of_two_copies_agree_after_alignment(spot, mode):
     assert np.median(after) < 1e-3 and after.max() < 1e-2
 
 
-def test_auto_aligns_two_lion_poses_better_than_none():
+@pytest.mark.parametrize("pose, bound", [(3, 0.04), (5, 0.04), (9, 0.09)])
+def test_auto_aligns_two_lion_poses_better_than_none(pose, bound):
     """Two poses of the lion, embedded as unrelated meshes: the true correspondence is known, and
-    remeshed through aligned maps a grid vertex lands near its true place on the other pose."""
+    remeshed through aligned maps a grid vertex lands near its true place on the other pose.
+    Poses 5 and 9 are the ones whose rigid pre-alignment turns the body around (ICP of the
+    surfaces fits them better back to front), which alignment by the conformal factor avoids."""
     V0, F0 = read(LIONS / "lion-reference.obj")
-    V1, F1 = read(LIONS / "lion-03.obj")
+    V1, F1 = read(LIONS / f"lion-{pose:02d}.obj")
     W, G, perm, (R, t) = moved(V1, F1, 4)
     maps = [embed(V0, F0, method="conformal"), embed(W, G, method="conformal")]
     diag = np.linalg.norm(V1.max(0) - V1.min(0))
@@ -152,7 +155,25 @@ def test_auto_aligns_two_lion_poses_better_than_none():
     unaligned = mean_error([align.stable_normalize(m) for m in maps])
     aligned = mean_error(align.align_for_remesh([(V0, F0), (W, G)], maps, mode="auto"))
     assert unaligned > 0.1
-    assert aligned < 0.05
+    assert aligned < bound
+
+
+def test_area_field_tells_conformal_maps_from_area_maps():
+    """The log area ratio is the conformal factor of a conformal map (spread well above the
+    threshold, so the field aligns them) and nearly flat on an area-preserving map (below it, so
+    alignment falls back to the shapes' positions). The centred map has its area centroid at the
+    origin."""
+    V, F = read(LIONS / "lion-reference.obj")
+    spreads = {}
+    for method in ("conformal", "area"):
+        S = embed(V, F, method=method)
+        w, Sc, f = align.area_field(V, F, S)
+        assert np.linalg.norm(w @ Sc) / w.sum() < 1e-6
+        assert (f >= align.FIELD_CLIP[0]).all() and (f <= align.FIELD_CLIP[1]).all()
+        spreads[method] = float(np.sqrt(np.average((f - np.average(f, weights=w)) ** 2, weights=w)))
+        params = align.field_params([(V, F), (V, F)], [S, S])
+        assert (params is not None) == (method == "conformal")
+    assert spreads["conformal"] > 2 * align.FIELD_MIN_SPREAD > 4 * spreads["area"]
 
 
 def test_mode_none_keeps_the_maps_and_unknown_modes_fail(spot):

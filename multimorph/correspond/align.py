@@ -67,6 +67,21 @@ BOOST_STEPS = 8
 # would fold; they are re-embedded first (moving only vertices of degenerate maps)
 MIN_DET = 1e-13
 ICP_TOLERANCE = 1e-6  # relative change of the RMS pair distance that ends ICP
+# area fields (`area_field`): log area ratios clipped (conformal maps of limbs reach e^70), the
+# area-weighted spread above which a field aligns maps (conformal maps: ~2; area maps: ~0.1)
+FIELD_CLIP = (-4.0, 8.0)
+FIELD_MIN_SPREAD = 0.5
+FIELD_ROTATIONS = 4096
+FIELD_COARSE_LEVEL = 2  # icosphere levels of the coarse and fine search grids (162, 642 points)
+FIELD_FINE_LEVEL = 3
+FIELD_RERANK = 256
+FIELD_REFINED = 8
+FIELD_BALLS = (0.2, 0.08, 0.03)  # radians: the local searches around the best rotations
+FIELD_BALL_ROTATIONS = 48
+FIELD_PICK_LEVEL = 4  # the grid (2562 points) that picks among the locally refined rotations
+FIELD_SMOOTHING = 10  # halving steps towards the ring average
+FIELD_POLISH_NFEV = 30
+FIELD_FIT_POINTS = 4000
 
 
 # ---------------------------------------------------------------- rigid transforms
@@ -671,6 +686,134 @@ def _map_icp(ref, shape, params, iterations, allow_boost):
     return params
 
 
+# ---------------------------------------------------------------- the area field of a map
+
+
+def area_field(V, F, S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The map S (n, 3) of V (n, 3), F (m, 3) Möbius-centred (the surface-area-weighted centroid of
+    the mapped vertices at the origin, `sphere.mobius.center`), and the log area ratio of every
+    vertex there: log(share of the surface area / share of the sphere area), clipped to FIELD_CLIP.
+    Returns (weights (n,) the vertex areas, centred map (n, 3), field (n,)).
+
+    For conformal maps the field is the conformal factor: intrinsic, so the centred conformal maps
+    of two poses of one shape differ by a rotation only, and the field (large on limbs, which
+    conformal maps squeeze) tells which rotation. Area-preserving maps make it flat."""
+    from ..sphere.mobius import center
+
+    w = _vertex_areas(V, F)
+    Sc, _ = center(S, w)
+    Sc = stable_normalize(Sc)
+    sphere = _vertex_areas(Sc, F)
+    f = np.log(np.maximum(w / w.sum(), 1e-300) / np.maximum(sphere / sphere.sum(), 1e-300))
+    f = np.clip(f, *FIELD_CLIP)
+    # smoothed over a few rings: fields are read at the nearest vertex, and a vertex's own ratio
+    # is noisy (the map's triangles vary in shape); of 9 lion poses, unsmoothed fields picked the
+    # wrong side of the body for one to two
+    A = adjacency(F, len(V))
+    deg = np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1.0)
+    for _ in range(FIELD_SMOOTHING):
+        f = 0.5 * (f + (A @ f) / deg)
+    return w, Sc, f
+
+
+def _ball_rotations(count, radius):
+    """`count` rotations (count, 3, 3) spread evenly within `radius` radians of the identity, the
+    identity first."""
+    u = _halton(count - 1)
+    # uniform in the ball: radius by the cube root, direction from two uniforms
+    r = radius * np.cbrt(u[:, 0])
+    z, phi = 2 * u[:, 1] - 1, 2 * np.pi * u[:, 2]
+    d = np.stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z], axis=1)
+    return np.concatenate([np.eye(3)[None], Rotation.from_rotvec(d * r[:, None]).as_matrix()])
+
+
+def _field_rotation(ref, shape):
+    """The rotation R (3, 3) carrying shape's centred map onto ref's under which their area fields
+    agree best on an even grid of the sphere: ref, shape = (centred map (n, 3), field (n,)), the
+    fields read at the nearest map vertex. Coarse to fine over SO(3): every quasi-uniform rotation
+    on a coarse grid, the best re-ranked on a finer grid, then the best few searched locally in
+    shrinking balls of rotations around them (the right basin can be narrower than the spacing
+    of the first search)."""
+    from .grids import icosphere
+
+    (S0, f0), (Sk, fk) = ref, shape
+    tree0, treek = cKDTree(S0), cKDTree(Sk)
+    grids = {}
+
+    def rank(Rs, level):
+        if level not in grids:
+            G = icosphere(level)[0]
+            grids[level] = (G, f0[tree0.query(G)[1]])
+        G, g0 = grids[level]
+        _, j = treek.query(np.einsum("rji,kj->rki", Rs, G).reshape(-1, 3))  # R^T g
+        return ((fk[j].reshape(len(Rs), -1) - g0) ** 2).mean(axis=1)
+
+    Rs = quasi_uniform_rotations(FIELD_ROTATIONS)
+    Rs = Rs[np.argsort(rank(Rs, FIELD_COARSE_LEVEL))[:FIELD_RERANK]]
+    e = rank(Rs, FIELD_FINE_LEVEL)
+    keep = np.argsort(e)[:FIELD_REFINED]
+    Rs, e = Rs[keep], e[keep]
+    for radius in FIELD_BALLS:
+        ball = _ball_rotations(FIELD_BALL_ROTATIONS, radius)
+        cand = np.einsum("rij,bjk->rbik", Rs, ball).reshape(-1, 3, 3)
+        ec = rank(cand, FIELD_FINE_LEVEL).reshape(len(Rs), -1)
+        best = np.argmin(ec, axis=1)
+        Rs, e = cand.reshape(len(Rs), -1, 3, 3)[np.arange(len(Rs)), best], ec[np.arange(len(Rs)), best]
+    # the final pick on a finer grid still: candidates from the two sides of a symmetric shape
+    # can be within the coarser grid's noise
+    return Rs[int(np.argmin(rank(Rs, FIELD_PICK_LEVEL)))]
+
+
+def _polish_rotation(R, ref, shape):
+    """R refined by least squares on the fields interpolated linearly in the maps' triangles
+    (nearest-vertex reads leave plateaus as wide as the vertex spacing): exact for two copies of a
+    map. ref, shape = (F (m, 3), centred map (n, 3), field (n,))."""
+    from scipy.optimize import least_squares
+
+    from .grids import icosphere
+
+    G = icosphere(FIELD_FINE_LEVEL)[0]
+
+    def reader(F, S, f):
+        index = build_index(S, F)
+
+        def read(points):
+            face, bary = locate(S, F, points, index=index)
+            return np.einsum("kj,kj->k", bary, f[F[face]])
+
+        return read
+
+    g0 = reader(*ref)(G)
+    read = reader(*shape)
+    x0 = Rotation.from_matrix(R).as_rotvec()
+    x = least_squares(lambda x: read(G @ Rotation.from_rotvec(x).as_matrix()) - g0, x0, diff_step=1e-4,
+                      max_nfev=FIELD_POLISH_NFEV).x
+    return Rotation.from_rotvec(x).as_matrix()
+
+
+def field_params(meshes, maps):
+    """Möbius params (6,) per map when every map's area field has spread (conformal maps), else
+    None: each map centred, every map but the first rotated so that its field agrees with the
+    first's (`_field_rotation`). meshes: N pairs (V_i, F_i) (the shapes need not be aligned: the
+    field is intrinsic); maps: N maps S_i."""
+    fields = [area_field(V, F, S) for (V, F), S in zip(meshes, maps)]
+    if not all(float(np.sqrt(np.average((f - np.average(f, weights=w)) ** 2, weights=w))) >= FIELD_MIN_SPREAD
+               for w, _, f in fields):
+        return None
+    out = []
+    ref = (meshes[0][1], fields[0][1], fields[0][2])
+    for k, ((V, F), S, (_, Sc, f)) in enumerate(zip(meshes, maps, fields)):
+        if k == 0:
+            target = Sc
+        else:
+            R = _polish_rotation(_field_rotation(ref[1:], (Sc, f)), ref, (F, Sc, f))
+            target = normalize(Sc @ R.T)
+        # the centring and the rotation as one Möbius map, fitted on a subset of the vertices
+        pick = np.linspace(0, len(S) - 1, min(len(S), FIELD_FIT_POINTS)).astype(np.int64)
+        out.append(fit_mobius(S[pick], target[pick]))
+    return out
+
+
 def align_maps(meshes_aligned, maps, mode: str = DEFAULT_MODE, names=None) -> list[np.ndarray]:
     """Move the sphere maps so that they agree: maps (N arrays S_i (n_i, 3)) of the rigidly aligned
     shapes meshes_aligned (N pairs V_i, F_i). mode "none" returns them unchanged, "rigid" rotates
@@ -689,6 +832,9 @@ def align_maps(meshes_aligned, maps, mode: str = DEFAULT_MODE, names=None) -> li
     R_dir = [direction_rotation(V, F, S) for (V, F), S in zip(meshes, maps)]
     if mode == "rigid" or N == 1:
         return [transform_map(S, F, R, name=n) for (V, F), S, R, n in zip(meshes, maps, R_dir, names)]
+    field = field_params(meshes, maps)
+    if field is not None:
+        return [transform_map(S, F, params=p, name=n) for (_, F), S, p, n in zip(meshes, maps, field, names)]
     out = []
     for ((V, F), S, n, choices) in zip(meshes, maps, names, fit_params(meshes, maps, R_dir)):
         for i, p in enumerate(choices):
@@ -739,6 +885,20 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
     if mode == "none" and landmarks is None:
         return [stable_normalize(S) for S in maps]
+    field = None
+    if mode == "auto" and len(meshes) > 1:
+        # conformal maps: their area fields align them, intrinsically; no rigid frame to get wrong
+        maps = [stable_normalize(S) for S in maps]
+        maps = [condition_map(S, F) for (_, F), S in zip(meshes, maps)]
+        field = field_params(meshes, maps)
+    if field is not None:
+        names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
+        out = [transform_map(S, F, params=p, name=n) for (_, F), S, p, n in zip(meshes, maps, field, names)]
+        if landmarks is not None:
+            from .landmarks import align_to_landmarks
+
+            out = align_to_landmarks([F for _, F in meshes], out, landmarks, names=names)
+        return out
     transforms = rigid_align(meshes, scale=True) if mode != "none" else None
     aligned = meshes if transforms is None else [(apply_rigid(V, tr), F) for (V, F), tr in zip(meshes, transforms)]
     out = align_maps(aligned, maps, mode, names=names)
