@@ -148,3 +148,29 @@ def test_unfit_meshes_are_refused(name):
     V, F = multimorph.read(MESHES / "bad" / name)
     with pytest.raises(MeshTopologyError, match=name.split(".")[0]):
         area_map(V, F, name=name.split(".")[0])
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.floats(0.3, 3.0))
+def test_rebalance_evens_out_the_area_along_the_axis(power):
+    # a fold-free map whose heights are warped monotonically (z -> sign(z)|z|^power) has the right
+    # ring structure but the wrong share of the sphere along the axis, which the remap undoes
+    V, F = icosphere(4)
+    V = V / np.linalg.norm(V, axis=1)[:, None]
+    target = 4.0 * np.pi * authalic.face_areas(V, F) / authalic.face_areas(V, F).sum()
+    z = np.sign(V[:, 2]) * np.abs(V[:, 2]) ** power
+    r = np.sqrt(np.maximum(1.0 - z**2, 0.0))
+    rho = np.hypot(V[:, 0], V[:, 1])
+    S = np.column_stack([V[:, 0] * r / np.where(rho > 0, rho, 1.0), V[:, 1] * r / np.where(rho > 0, rho, 1.0), z])
+    assert (np.linalg.det(S[F]) > 0).all()
+    axis = np.array([0.0, 0.0, 1.0])
+    before = authalic._axial_imbalance(S, F, target, axis)
+    T = authalic._axis_equalized(S, F, target, axis)
+    assert authalic._axial_imbalance(T, F, target, axis) < 0.05
+    R = authalic._rebalance(S, F, target, axis)
+    assert (np.linalg.det(R[F]) > 0).all()
+    assert abs(excess(R, F).sum() - 4.0 * np.pi) < 1e-9
+    after = authalic._axial_imbalance(R, F, target, axis)
+    assert after <= before
+    if before > authalic.AXIAL_IMBALANCE:
+        assert after < 0.8 * before

@@ -54,6 +54,10 @@ UNBLOCK_SWEEPS = 3
 # at most this many global Newton steps once the sweeps stall, starting with this Levenberg damping
 NEWTON_STEPS = 15
 NEWTON_DAMPING = 1e-3
+# at most this many steps towards equal area along the axis, after a start not spaced by area,
+# and only while the axial imbalance (`_axial_imbalance`) is above this
+REBALANCE_STEPS = 60
+AXIAL_IMBALANCE = 0.3
 
 
 # ---------------------------------------------------------------- small geometry helpers
@@ -436,7 +440,9 @@ def _relax(S, F, target, color, active, backtracks=6):
         k = len(verts)
         nrm = np.cross(S[fc[:, 1]], S[fc[:, 2]])  # det(x, b, c) = x . (b x c): linear in x
         x = S[verts]
-        d0 = np.einsum("ij,ij->i", x[inv], nrm)
+        xi = x[inv]
+        # det in the edge form (quality.orientation): positive on every face of a fold-free map
+        d0 = np.einsum("ij,ij->i", xi, np.cross(S[fc[:, 1]] - xi, S[fc[:, 2]] - xi))
         tt = target[ff]
         sig = solid_angles(S, F[ff]) / tt
         e1, e2 = _frames(x)
@@ -520,11 +526,75 @@ def _newton_step(S, F, target, damping, order=None, tries=8):
             delta = None
         if delta is not None and np.all(np.isfinite(delta)):
             C = _normalize(S + delta[0::2, None] * e1 + delta[1::2, None] * e2)
-            S_new = foldfree.largest_safe_step(S, C, F)
+            # each vertex as far as its own faces allow: one nearly folded face holds back its
+            # neighbourhood, not the whole step
+            S_new = foldfree.largest_safe_step(S, C, F, per_vertex=True, spread=2)
             if _energy(S_new, F, target) < e0:
                 return S_new, max(damping / 3.0, 1e-6)
         damping *= 10.0
     return S, damping
+
+
+def _conformal_start(V, F, name):
+    """The conformal map, untangled, as a start where no band map could be untangled (a pin of
+    aspect 30 with rings of 16 vertices); its axis is that of its poles. Returns (S, axis)."""
+    from .conformal import conformal_map
+
+    S, info = conformal_map(V, F)
+    S = foldfree.untangle(S, F, name=name)
+    pole = info.get("north", info.get("puncture"))
+    axis = S[pole] if pole is not None else np.array([0.0, 0.0, 1.0])
+    return S, axis / np.linalg.norm(axis)
+
+
+def _axis_equalized(S, F, target, axis):
+    """S (n, 3) with every vertex moved along its meridian about `axis` to the height at which the
+    faces above it in S have their target share of the sphere (a cap above height h has the
+    fraction (1 - h) / 2): the monotone remap of heights that equalizes the area along the axis."""
+    h = S @ axis
+    hf = h[F].mean(axis=1)
+    order = np.argsort(-hf, kind="stable")
+    above = np.concatenate([[0.0], np.cumsum(target[order])]) / target.sum()
+    heights = np.concatenate([[1.0], hf[order]])
+    h_new = np.clip(1.0 - 2.0 * np.interp(-h, -heights, above), -1.0, 1.0)
+    perp = S - h[:, None] * axis
+    r = np.linalg.norm(perp, axis=1)
+    off = r > 0
+    T = S.copy()
+    T[off] = h_new[off, None] * axis + np.sqrt(1.0 - h_new[off] ** 2)[:, None] * (perp[off] / r[off, None])
+    return T
+
+
+def _axial_imbalance(S, F, target, axis, bands=20):
+    """Mean |log(sphere area / target area)| of `bands` groups of equally many faces by height
+    along `axis`: how unevenly the map shares the sphere along the shape's axis."""
+    parts = np.array_split(np.argsort(-(S @ axis)[F].mean(axis=1), kind="stable"), bands)
+    sa = solid_angles(S, F)
+    return float(np.mean([abs(np.log(sa[p].sum() / target[p].sum())) for p in parts if len(p)]))
+
+
+def _rebalance(S, F, target, axis, max_steps=REBALANCE_STEPS, patience=5):
+    """Move S towards `_axis_equalized` by fold-safe steps (each vertex as far as its faces allow)
+    until its axial imbalance is at most AXIAL_IMBALANCE (the stretch steps even out that much
+    themselves: a pin of aspect 30 with rings of 32 vertices starts at 0.31 and ends at 0.035, and
+    moved further along the axis here it ends less even, 0.045; with rings of 24 it starts at 0.68,
+    which they cannot undo: 0.55 without this, 0.035 with it). Returns the most even map met,
+    stopping early once `patience` steps in a row found none better by 1%."""
+    best, d_best = S, _distortion(S, F, target)
+    waited = 0
+    for _ in range(max_steps):
+        if _axial_imbalance(best, F, target, axis) <= AXIAL_IMBALANCE:
+            break
+        S = foldfree.largest_safe_step(S, _axis_equalized(S, F, target, axis), F, per_vertex=True, spread=2)
+        d = _distortion(S, F, target)
+        if d < d_best:
+            waited = 0 if d < 0.99 * d_best else waited + 1
+            best, d_best = S, d
+        else:
+            waited += 1
+        if waited == patience:
+            break
+    return best
 
 
 def _distortion(S, F, target):
@@ -553,11 +623,16 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         for blend in (0.0, 0.5, 1.0):
             try:
                 S = foldfree.untangle(_band_map(V, F, H, twin, blend, order), F, name=name)
+                axis = S[np.argmax(S[:, 2])]
                 break
             except MeshTopologyError:
                 if blend == 1.0:
-                    raise
-        axis = S[np.argmax(S[:, 2])]
+                    S, axis = _conformal_start(V, F, name)
+        if blend > 0.0:
+            # latitudes spaced partly by u (or conformally) leave the shape's thick and thin
+            # parts with the wrong shares along the axis, which no local step redistributes
+            # (its steps stop just short of folding faces: untangling lifts those off zero)
+            S = foldfree.untangle(_rebalance(S, F, target, axis), F, name=name)
     else:
         S = np.asarray(S0, dtype=np.float64)
         if S.shape != (n, 3) or not np.all(np.isfinite(S)) or np.any(np.linalg.norm(S, axis=1) == 0):
