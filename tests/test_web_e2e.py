@@ -397,7 +397,7 @@ def test_gpu_blend_matches_the_server_blend(three_shapes, page):
     page.locator("#picker-host svg.ngon").focus()
     for _ in range(8):
         page.keyboard.press("ArrowRight")
-    page.wait_for_load_state("networkidle")
+    page.wait_for_function("window.multimorph.rigidIdle")
     same = page.evaluate("""async () => { const m = window.multimorph;
         const P = await m.api.blendPositions({weights: m.weights, method: 'rigid', use_base_weight: false});
         const shown = m.viewer.mesh.geometry.getAttribute('position').array;

@@ -746,6 +746,10 @@ async function start() {
   get weights() {
     return currentWeights();
   },
+  /** No rigid blend asked for and not yet drawn. */
+  get rigidIdle() {
+    return !rigidBusy && rigidWanted === null;
+  },
   viewer,
   api,
 };
