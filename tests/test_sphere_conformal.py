@@ -306,3 +306,16 @@ def test_nested_dissection_order_solves_exactly_with_less_fill():
     # fewer factor entries than SuperLU's own minimum-degree order (the point of the order)
     mmd = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     assert factor._lu.L.nnz < mmd.L.nnz
+
+
+def test_raised_weights_stay_local_on_a_mesh_with_slivers():
+    # decimated-max has slivers whose negative cotan weights fold the first planar map; raising
+    # only the weights at the folds (a ring more each pass) keeps the rest conformal. Below the
+    # 1.79° that the reference method (big-triangle puncture, second pass on the southern
+    # hemisphere) reaches on it in this measure; 1.96° when two rings are raised at once
+    V, F = multimorph.read(GENUS0 / "decimated-max.obj")
+    S, info = conformal_map(V, F)
+    assert_bijective(S, F, len(V))
+    assert 0 < info["raised_weights"] < 20
+    assert info["pole_resolved"] > 0
+    assert mean_angle_error_deg(V, F, S) < 1.79

@@ -127,37 +127,44 @@ def _scale_to_balance(z, weights, p):
 
 def resolve_pole(zeta, L, F, p, hops=POLE_HOPS) -> tuple[np.ndarray, int]:
     """Re-solve the vertices within `hops` edges of p in the opposite projection zeta = 1/z (p near
-    0), every other vertex fixed. Returns the new zeta and the number of vertices re-solved (0 if the
-    result would fold, in which case zeta is returned unchanged)."""
+    0), every other vertex fixed. If that would fold a face (the first pass's error near p has
+    bent the ring it is held by, e.g. around slivers of decimated-max.obj), fewer hops are tried
+    (6, 4, 3, 2, 1). Returns the new zeta and the number of vertices re-solved (0 if every try
+    would fold, in which case zeta is returned unchanged)."""
     n = L.shape[0]
     A = abs(L)  # its pattern is the adjacency (the diagonal's self-loops do not shorten paths)
     hops = max(int(hops), 1)
-    while True:
-        region = np.isfinite(dijkstra(A, directed=False, indices=p, unweighted=True, limit=hops + 0.5))
-        if hops == 1 or region.sum() <= max(n // 5, 1):
-            break
+    dist = dijkstra(A, directed=False, indices=p, unweighted=True, limit=hops + 0.5)
+    while hops > 1 and np.count_nonzero(dist <= hops) > max(n // 5, 1):
         hops //= 2
-    if region.sum() >= n - 3:
-        return zeta, 0
-    I = np.flatnonzero(region)
-    J = np.flatnonzero(~region)
-    rhs = -(L[I][:, J] @ np.column_stack([zeta[J].real, zeta[J].imag]))
-    x = spd_solver(L[I][:, I])(rhs)
-    out = zeta.copy()
-    out[I] = x[:, 0] + 1j * x[:, 1]
-    touched = region[F].any(axis=1)
-    a, b, c = out[F[:, 0]], out[F[:, 1]], out[F[:, 2]]
-    area = ((b - a).conjugate() * (c - a)).imag
-    # zeta = 1/z keeps orientation (holomorphic), so faces must stay counter-clockwise
-    if not (area[touched] > 0).all():
-        return zeta, 0
-    return out, len(I)
+    for h in sorted({hops} | {k for k in (6, 4, 3, 2, 1) if k < hops}, reverse=True):
+        region = dist <= h
+        if region.sum() >= n - 3:
+            continue
+        I = np.flatnonzero(region)
+        J = np.flatnonzero(~region)
+        rhs = -(L[I][:, J] @ np.column_stack([zeta[J].real, zeta[J].imag]))
+        x = spd_solver(L[I][:, I])(rhs)
+        out = zeta.copy()
+        out[I] = x[:, 0] + 1j * x[:, 1]
+        touched = region[F].any(axis=1)
+        a, b, c = out[F[:, 0]], out[F[:, 1]], out[F[:, 2]]
+        area = ((b - a).conjugate() * (c - a)).imag
+        # zeta = 1/z keeps orientation (holomorphic), so faces must stay counter-clockwise
+        if (area[touched] > 0).all():
+            return out, len(I)
+    return zeta, 0
 
 
 def _solve_unfolded(W, F, solve, folded, max_passes):
     """Solve with weights W; where the result folds, raise the low weights around the folds and
     solve again (the last pass raises every low weight). Returns the solution, the final weights and
-    the number of edges raised."""
+    the number of edges raised.
+
+    The first raise touches only the edges at the folded faces' vertices, each later one a ring
+    more (1, 2, ...): every raised weight is a departure from the cotan weights, so from the angles
+    (decimated-max.obj: 5 raised edges and 1.71° mean angle distortion, against 25 and 1.85° when
+    two rings around the folds are raised at once)."""
     n = W.shape[0]
     raised = 0
     A = None
@@ -165,8 +172,9 @@ def _solve_unfolded(W, F, solve, folded, max_passes):
     for attempt in range(max_passes + 1):
         x = solve(W)
         bad = folded(x)
-        # folds that raising weights did not halve come from precision, not from negative weights
-        if len(bad) == 0 or attempt == max_passes or (before is not None and 2 * len(bad) > before):
+        # folds that raising weights (two rings wide) did not halve come from precision, not from
+        # negative weights
+        if len(bad) == 0 or attempt == max_passes or (attempt > 2 and before is not None and 2 * len(bad) > before):
             break
         before = len(bad)
         if attempt == max_passes - 1:
@@ -176,10 +184,14 @@ def _solve_unfolded(W, F, solve, folded, max_passes):
                 A = adjacency(F, n)
             near = np.zeros(n, dtype=bool)
             near[F[bad].ravel()] = True
-            # grow by two rings: the weights that fold a face are often those of its neighbours
-            for _ in range(2):
+            for _ in range(attempt):
                 near = near | (A @ near.astype(np.float64) > 0)
             W, k = raise_weights(W, near)
+            for _ in range(attempt, 2):  # nothing low there: look a ring further, up to two
+                if k:
+                    break
+                near = near | (A @ near.astype(np.float64) > 0)
+                W, k = raise_weights(W, near)
             if k == 0:
                 W, k = raise_weights(W)
         raised += k
