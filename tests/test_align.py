@@ -252,3 +252,21 @@ def test_quasi_uniform_rotations_cover_so3():
     # every probe rotation is within 20 degrees of one of them
     cos = (np.einsum("pij,rij->pr", probes, Rs) - 1) / 2
     assert np.degrees(np.arccos(np.clip(cos.max(axis=1), -1, 1))).max() < 20
+
+
+def test_make_compatible_moves_shapes_into_the_first_frame():
+    """A capsule and a shuffled copy turned and shifted in space: the maps pair vertex v with its
+    copy (up to how the embedding of the shuffled copy differs), and the copy is moved back, so
+    that the remeshed shapes coincide (a blend of the two is the capsule, not an average of two
+    placements). The motion is in the report."""
+    from multimorph.correspond.compatible import make_compatible
+    from multimorph.samples import make
+
+    V, F = make("capsule", 16)
+    W, G, perm, (R, t) = moved(V, F, 3)
+    ms, report = make_compatible([(V, F), (W, G)], ["a", "b"], grid="ico:3")
+    diag = np.linalg.norm(V.max(0) - V.min(0))
+    assert np.linalg.norm(ms.P[1] - ms.P[0], axis=1).mean() < 0.01 * diag
+    motion = report["motions"][1]
+    assert np.allclose(np.array(motion["rotation"]) @ R, np.eye(3), atol=1e-2)
+    assert report["motions"][0]["rotation"] == np.eye(3).tolist()

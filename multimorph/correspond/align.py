@@ -67,6 +67,10 @@ BOOST_STEPS = 8
 # would fold; they are re-embedded first (moving only vertices of degenerate maps)
 MIN_DET = 1e-13
 ICP_TOLERANCE = 1e-6  # relative change of the RMS pair distance that ends ICP
+INPUT_FRAME_TOLERANCE = 1.15  # the input frame is kept if its ICP error is within this factor of the best
+# motions into the first shape's frame below both (radians, share of the size) are not applied
+SMALL_ANGLE = np.radians(10.0)
+SMALL_SHIFT = 0.02
 # area fields (`area_field`): log area ratios clipped (conformal maps of limbs reach e^70), the
 # area-weighted spread above which a field aligns maps (conformal maps: ~2; area maps: ~0.1)
 FIELD_CLIP = (-4.0, 8.0)
@@ -247,6 +251,12 @@ def rigid_align(meshes, scale: bool = False, samples: int = ICP_SAMPLES) -> list
             tr, err = icp(X, Y, tr, ICP_ITERATIONS, tree=tree)
             if best is None or err < best[0] * (1 - 1e-9):
                 best = (err, tr)
+        # the input frame itself (centroids on each other), refined: shapes modelled in one frame
+        # (a cube and a cylinder around one origin) keep their placement unless another frame fits
+        # clearly better; for symmetric shapes ICP's choice among equal frames is arbitrary
+        tr, err = icp(X, Y, (np.eye(3), c0 - s * ck, s), ICP_ITERATIONS, tree=tree)
+        if err <= INPUT_FRAME_TOLERANCE * best[0]:
+            best = (err, tr)
         out.append(_refine_exact(X, meshes[0], best[1]))
     return out
 
@@ -875,11 +885,54 @@ def fit_params(meshes, maps, R_dir):
     return out
 
 
-def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, names=None) -> list[np.ndarray]:
+def rigid_motion(meshes, maps, level: int = 3) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Rigid motions (R (3, 3), t (3,)) that move every shape onto the first as its aligned map
+    pairs them: the points of an icosphere grid (level) placed on each shape through its map, and
+    the least-squares rotation and translation between them (trimmed: parts in another pose drop
+    out). The input placement is kept (an exact identity) where it fits about as well, or where
+    the motion is small: shapes modelled in one frame stay exactly where they are.
+    meshes: N pairs (V_i, F_i); maps: N aligned maps S_i."""
+    from .grids import icosphere
+    from .remesh import resample
+
+    G = icosphere(level)[0]
+    P = [resample(V, F, S, G) for (V, F), S in zip(meshes, maps)]
+    out = [(np.eye(3), np.zeros(3))]
+    for Pk in P[1:]:
+        w = np.ones(len(G))
+        for _ in range(4):
+            R, t, _ = _similarity(Pk, P[0], w, False)
+            d = np.linalg.norm(Pk @ R.T + t - P[0], axis=1)
+            w = (d <= TRIM * np.median(d) + 1e-300).astype(np.float64)
+        d_in = np.linalg.norm(Pk - P[0], axis=1)
+        rms = lambda d: float(np.sqrt(np.mean(d**2)))  # noqa: E731
+        size = float(np.linalg.norm(np.ptp(P[0], axis=0)))
+        angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+        small = angle < SMALL_ANGLE and np.linalg.norm(t + R @ Pk.mean(axis=0) - Pk.mean(axis=0)) < SMALL_SHIFT * size
+        keep = small or rms(d_in) <= INPUT_FRAME_TOLERANCE * rms(d)
+        out.append((np.eye(3), np.zeros(3)) if keep else (R, t))
+    return out
+
+
+def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, names=None,
+                     return_motions: bool = False):
     """The one call before `remesh(meshes, maps, ...)`: rigid alignment of the shapes (with scale,
     which only steers the maps), then `align_maps`, then, given landmarks (N index arrays of equal
     length), the landmark warp. meshes: N pairs (V_i, F_i); maps: N fold-free sphere maps S_i.
-    Returns N fold-free maps S_i (n_i, 3); the shapes themselves are not moved."""
+    Returns N fold-free maps S_i (n_i, 3); the shapes themselves are not moved. With
+    return_motions also N rigid motions (R, t) that move each shape into the first's frame
+    consistently with the maps (`rigid_motion`; identities for mode "none"), which a blend of the
+    shapes needs: corresponding points must be near each other in space, not only on the sphere."""
+    maps = _align_for_remesh(meshes, maps, mode, landmarks, names)
+    if not return_motions:
+        return maps
+    meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
+    if mode == "none" or len(meshes) == 1:
+        return maps, [(np.eye(3), np.zeros(3)) for _ in meshes]
+    return maps, rigid_motion(meshes, maps)
+
+
+def _align_for_remesh(meshes, maps, mode, landmarks, names):
     if mode not in MODES:
         raise MultimorphError(f"align: unknown mode '{mode}'; use one of {', '.join(MODES)}")
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]

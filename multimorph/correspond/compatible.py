@@ -84,6 +84,9 @@ def make_compatible(
     """Make N closed genus-0 meshes compatible. meshes: N pairs (V_i, F_i); landmarks: None or N
     index arrays of equal length. correspond "remesh" samples the aligned maps on one sphere grid
     (grid, max_error, max_vertices); "merge" overlays them into an exact supermesh (strategy).
+    For remesh every shape is moved rigidly into the first's frame as the aligned maps pair them
+    (the motions are in the report; identities with align "none", where the input placement fits
+    as well, where the motion is small, and for merge, which keeps the inputs exactly).
     Returns (MorphSet, report dict with per-shape figures and the seconds of every stage)."""
     if correspond not in CORRESPONDENCES:
         raise MultimorphError(f"unknown correspondence '{correspond}'; use one of {', '.join(CORRESPONDENCES)}")
@@ -96,7 +99,13 @@ def make_compatible(
     seconds["embed"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    maps = align_for_remesh(meshes, maps, mode=align, landmarks=landmarks, names=names)
+    maps, motions = align_for_remesh(meshes, maps, mode=align, landmarks=landmarks, names=names, return_motions=True)
+    if correspond == "remesh":
+        # every shape into the first's frame, as the maps pair them: a blend averages positions.
+        # (merge keeps every input exactly where it is, by its contract)
+        meshes = [(V @ R.T + t, F) for (V, F), (R, t) in zip(meshes, motions)]
+    else:
+        motions = [(np.eye(3), np.zeros(3)) for _ in meshes]
     seconds["align"] = time.perf_counter() - start
 
     start = time.perf_counter()
@@ -111,6 +120,9 @@ def make_compatible(
         morphset, report = merge(meshes, maps, names=names, strategy=strategy or DEFAULT_STRATEGY, progress=progress)
     seconds[correspond] = time.perf_counter() - start
     report["embedding"] = [{"name": name, **info} for name, (_, info) in zip(names, embedded)]
+    report["motions"] = [
+        {"name": name, "rotation": R.tolist(), "translation": t.tolist()} for name, (R, t) in zip(names, motions)
+    ]
     report["seconds_per_stage"] = seconds
     return morphset, report
 
