@@ -132,7 +132,9 @@ def resolve_pole(zeta, L, F, p, hops=POLE_HOPS) -> tuple[np.ndarray, int]:
     (6, 4, 3, 2, 1). Returns the new zeta and the number of vertices re-solved (0 if every try
     would fold, in which case zeta is returned unchanged)."""
     n = L.shape[0]
-    A = abs(L)  # its pattern is the adjacency (the diagonal's self-loops do not shorten paths)
+    # the mesh's edges, not L's pattern: an edge whose cotan weight is exactly 0 (two right angles
+    # opposite it, common on the grid of a capsule) is no entry of L
+    A = adjacency(F, n)
     hops = max(int(hops), 1)
     dist = dijkstra(A, directed=False, indices=p, unweighted=True, limit=hops + 0.5)
     while hops > 1 and np.count_nonzero(dist <= hops) > max(n // 5, 1):
