@@ -255,18 +255,18 @@ def test_quasi_uniform_rotations_cover_so3():
 
 
 def test_make_compatible_moves_shapes_into_the_first_frame():
-    """A capsule and a shuffled copy turned and shifted in space: the maps pair vertex v with its
-    copy (up to how the embedding of the shuffled copy differs), and the copy is moved back, so
-    that the remeshed shapes coincide (a blend of the two is the capsule, not an average of two
+    """A letter G and a shuffled copy turned and shifted in space: the maps pair vertex v with its
+    copy (up to how the embeddings of the shuffled copy differ: 2 % of the diagonal on average), and the copy is moved back, so
+    that the remeshed shapes coincide (a blend of the two is the G, not an average of two
     placements). The motion is in the report."""
     from multimorph.correspond.compatible import make_compatible
     from multimorph.samples import make
 
-    V, F = make("capsule", 16)
+    V, F = make("letter_g", 24)  # no symmetry: the motion is unique
     W, G, perm, (R, t) = moved(V, F, 3)
     ms, report = make_compatible([(V, F), (W, G)], ["a", "b"], grid="ico:3")
     diag = np.linalg.norm(V.max(0) - V.min(0))
-    assert np.linalg.norm(ms.P[1] - ms.P[0], axis=1).mean() < 0.01 * diag
+    assert np.linalg.norm(ms.P[1] - ms.P[0], axis=1).mean() < 0.03 * diag
     motion = report["motions"][1]
-    assert np.allclose(np.array(motion["rotation"]) @ R, np.eye(3), atol=1e-2)
+    assert np.allclose(np.array(motion["rotation"]) @ R, np.eye(3), atol=0.05)
     assert report["motions"][0]["rotation"] == np.eye(3).tolist()

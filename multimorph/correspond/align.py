@@ -39,17 +39,17 @@ from .locate import build_index, locate
 MODES = ("none", "rigid", "auto")
 DEFAULT_MODE = "auto"
 ICP_SAMPLES = 3000  # area-uniform surface samples per shape for ICP
-ICP_ITERATIONS = 30
+ICP_ITERATIONS = 15
 ICP_START_ITERATIONS = 4  # per candidate frame, before the best few are refined
 SCREEN_SAMPLES = 500  # of the ICP samples, used to screen the candidate frames
-ICP_REFINED = 3
+ICP_REFINED = 2
 # point-to-plane steps against exact closest points that end the rigid alignment, on this many
 # samples, unless the median distance (relative to the size) shows that the shapes differ
 EXACT_ITERATIONS = 12
 EXACT_SAMPLES = 1000
 EXACT_GAP = 2e-3
 TRIM = 2.5  # ICP pairs farther than this times the median pair distance are ignored
-SEARCH_ROTATIONS = 4096  # quasi-uniform rotations of the coarse search over SO(3)
+SEARCH_ROTATIONS = 2048  # quasi-uniform rotations of the coarse search over SO(3)
 SEARCH_KEEP = 3  # best rotations of the search refined by ICP
 SEARCH_SAMPLES = 128  # evaluation samples per shape in the first pass of the search
 EVAL_SAMPLES = 1500  # area-uniform samples per shape that measure agreement
@@ -67,6 +67,8 @@ BOOST_STEPS = 8
 # would fold; they are re-embedded first (moving only vertices of degenerate maps)
 MIN_DET = 1e-13
 ICP_TOLERANCE = 1e-6  # relative change of the RMS pair distance that ends ICP
+WORKERS = 1  # KD-tree query threads: more only cost on a busy machine with these query sizes
+COARSE_TABLE = 4000  # samples of the table that the coarse rotation search reads
 INPUT_FRAME_TOLERANCE = 1.15  # the input frame is kept if its ICP error is within this factor of the best
 # motions into the first shape's frame below both (radians, share of the size) are not applied
 SMALL_ANGLE = np.radians(10.0)
@@ -85,6 +87,8 @@ FIELD_BALL_ROTATIONS = 48
 FIELD_PICK_LEVEL = 4  # the grid (2562 points) that picks among the locally refined rotations
 FIELD_SMOOTHING = 10  # halving steps towards the ring average
 FIELD_POLISH_NFEV = 30
+ASSIST = True  # maps without an area field are aligned through the shapes' conformal maps
+ASSIST_POINTS = 4000  # vertices per shape whose conformal partners fit its map
 FIELD_FIT_POINTS = 4000
 
 
@@ -200,10 +204,10 @@ def icp(X, Y, transform, iterations=ICP_ITERATIONS, scale=False, tree=None, symm
     err = np.inf
     for _ in range(iterations):
         Xm = s * X @ R.T + t
-        d1, j = tree_y.query(Xm)
+        d1, j = tree_y.query(Xm, workers=WORKERS)
         A, B, d = X, Y[j], d1
         if symmetric:
-            d2, i = cKDTree(Xm).query(Y)
+            d2, i = cKDTree(Xm).query(Y, workers=WORKERS)
             A = np.concatenate([X, X[i]])
             B = np.concatenate([Y[j], Y])
             d = np.concatenate([d1, d2])
@@ -215,10 +219,10 @@ def icp(X, Y, transform, iterations=ICP_ITERATIONS, scale=False, tree=None, symm
             break
         err = new
     Xm = s * X @ R.T + t
-    d1, _ = tree_y.query(Xm)
+    d1, _ = tree_y.query(Xm, workers=WORKERS)
     if not symmetric:
         return (R, t, s), float(np.sqrt(np.mean(d1**2)))
-    d2, _ = cKDTree(Xm).query(Y)
+    d2, _ = cKDTree(Xm).query(Y, workers=WORKERS)
     return (R, t, s), float(np.sqrt(0.5 * (np.mean(d1**2) + np.mean(d2**2))))
 
 
@@ -562,6 +566,9 @@ class _Sampler:
         self.sphere[: len(V)] = S  # a vertex sits exactly at its own map position
         self.tree = cKDTree(X)
         self.sphere_tree = cKDTree(self.sphere)
+        # area-uniform samples only, fewer: enough for ranking thousands of rotations, faster
+        self.coarse = len(V) + np.arange(min(COARSE_TABLE, samples))
+        self.coarse_tree = cKDTree(self.sphere[self.coarse])
         rng = np.random.default_rng(seed)
         self.eval = len(V) + rng.choice(samples, size=min(EVAL_SAMPLES, samples), replace=False)
 
@@ -571,7 +578,7 @@ class _Sampler:
 
     def closest(self, X):
         """Distance (k,) from points X (k, 3) to the nearest sample, and its sphere position (k, 3)."""
-        d, j = self.tree.query(X)
+        d, j = self.tree.query(X, workers=WORKERS)
         return d, self.sphere[j]
 
 
@@ -631,17 +638,22 @@ def _search_rotations(ref, shape, keep):
     with a few samples ranks all rotations; the best are re-ranked with all evaluation samples."""
     Rs = quasi_uniform_rotations(SEARCH_ROTATIONS)
 
-    def errors(Rs, count):
+    def errors(Rs, count, coarse):
         i0, ik = ref.eval[:count], shape.eval[:count]
+        tree_k, table_k = (shape.coarse_tree, shape.coarse) if coarse else (shape.sphere_tree, None)
+        tree_0, table_0 = (ref.coarse_tree, ref.coarse) if coarse else (ref.sphere_tree, None)
         # R carries shape's sphere onto ref's: ref's samples read shape at R^T g, and back
-        _, j = shape.sphere_tree.query(np.einsum("rji,kj->rki", Rs, ref.sphere[i0]).reshape(-1, 3))
-        _, l = ref.sphere_tree.query(np.einsum("rij,kj->rki", Rs, shape.sphere[ik]).reshape(-1, 3))
+        _, j = tree_k.query(np.einsum("rji,kj->rki", Rs, ref.sphere[i0]).reshape(-1, 3), workers=WORKERS)
+        _, l = tree_0.query(np.einsum("rij,kj->rki", Rs, shape.sphere[ik]).reshape(-1, 3), workers=WORKERS)
+        j = j if table_k is None else table_k[j]
+        l = l if table_0 is None else table_0[l]
         d1 = ((shape.points[j].reshape(len(Rs), -1, 3) - ref.points[i0]) ** 2).sum(axis=2).mean(axis=1)
         d2 = ((ref.points[l].reshape(len(Rs), -1, 3) - shape.points[ik]) ** 2).sum(axis=2).mean(axis=1)
         return d1 + d2
 
-    Rs = Rs[np.argsort(errors(Rs, SEARCH_SAMPLES))[: 8 * keep]]
-    return Rs[np.argsort(errors(Rs, EVAL_SAMPLES))[:keep]]
+    Rs = Rs[np.argsort(errors(Rs, SEARCH_SAMPLES, True))[: 8 * keep]]
+    return Rs[np.argsort(errors(Rs, EVAL_SAMPLES, False))[:keep]]
+
 
 
 def _inverse_points(G, params):
@@ -755,7 +767,7 @@ def _field_rotation(ref, shape):
             G = icosphere(level)[0]
             grids[level] = (G, f0[tree0.query(G)[1]])
         G, g0 = grids[level]
-        _, j = treek.query(np.einsum("rji,kj->rki", Rs, G).reshape(-1, 3))  # R^T g
+        _, j = treek.query(np.einsum("rji,kj->rki", Rs, G).reshape(-1, 3), workers=WORKERS)  # R^T g
         return ((fk[j].reshape(len(Rs), -1) - g0) ** 2).mean(axis=1)
 
     Rs = quasi_uniform_rotations(FIELD_ROTATIONS)
@@ -821,6 +833,45 @@ def field_params(meshes, maps):
         # the centring and the rotation as one Möbius map, fitted on a subset of the vertices
         pick = np.linspace(0, len(S) - 1, min(len(S), FIELD_FIT_POINTS)).astype(np.int64)
         out.append(fit_mobius(S[pick], target[pick]))
+    return out
+
+
+def assisted_params(meshes, maps):
+    """Rotation params (6,) (see `mobius`) per map for maps without a usable area field (area-preserving maps),
+    fitted to the correspondence that the shapes' conformal maps give: each shape is embedded
+    conformally as well (`sphere.embed`, method "conformal"), those maps are aligned by their area
+    fields (`field_params`: intrinsic, so poses of one body do not turn around as a rigid
+    pre-alignment of their surfaces can), and every map but the first is then fitted, trimmed, to
+    carry each vertex to the first map's position of its conformal partner (a rotation, trimmed
+    least squares; the first map stays). None if the conformal
+    maps cannot be made or aligned."""
+    from ..sphere.embed import embed
+
+    try:
+        conformal = [condition_map(stable_normalize(embed(V, F, method="conformal")), F) for V, F in meshes]
+        params = field_params(meshes, conformal)
+        if params is None:
+            return None
+        C = [transform_map(S, F, params=p) for (_, F), S, p in zip(meshes, conformal, params)]
+    except MultimorphError:
+        return None
+    F0 = meshes[0][1]
+    index = build_index(C[0], F0)
+    out = [np.zeros(6)]
+    for k in range(1, len(meshes)):
+        Fk = meshes[k][1]
+        pick = np.linspace(0, len(Fk.ravel()) - 1, min(Fk.size, ASSIST_POINTS)).astype(np.int64)
+        v = np.unique(Fk.ravel()[pick])
+        face, bary = locate(C[0], F0, C[k][v], index=index)
+        A, B = maps[k][v], normalize(np.einsum("kj,kjc->kc", bary, maps[0][F0[face]]))
+        # a rotation only: a boost would crowd the grid on one side of an area-preserving map,
+        # and can fold its large triangles
+        use = np.ones(len(v), dtype=bool)
+        for _ in range(4):
+            R = kabsch(A[use], B[use])
+            res = np.linalg.norm(A @ R.T - B, axis=1)
+            use = res <= TRIM * np.median(res) + 1e-300
+        out.append(_rotvec(R))
     return out
 
 
@@ -944,6 +995,8 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names):
         maps = [stable_normalize(S) for S in maps]
         maps = [condition_map(S, F) for (_, F), S in zip(meshes, maps)]
         field = field_params(meshes, maps)
+        if field is None and ASSIST:
+            field = assisted_params(meshes, maps)
     if field is not None:
         names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
         out = [transform_map(S, F, params=p, name=n) for (_, F), S, p, n in zip(meshes, maps, field, names)]
