@@ -149,8 +149,9 @@ GOAL_WITHOUT = 3.0
 
 
 def bench_time(quick=False):
-    """8 meshes of ~50k vertices to ico:6 through make_compatible (embedding in worker processes
-    on both cores, alignment, remesh with distances), and the same without the embedding."""
+    """8 meshes of ~50k vertices to ico:6 through make_compatible (embedding, area and conformal
+    maps, in worker processes on both cores, alignment, remesh with distances), and the same
+    without the embedding."""
     import os
 
     from multimorph.correspond.align import align_for_remesh
@@ -174,21 +175,29 @@ def bench_time(quick=False):
           f"{sec['remesh']:.2f}); goal <= {GOAL_WITH_EMBED:.0f} s for 8: "
           f"{'meets' if total <= GOAL_WITH_EMBED and count == 8 else 'misses' if count == 8 else 'partial run'}")
     from multimorph.correspond.compatible import embed_all
+    from multimorph.correspond.grids import icosphere
+    from multimorph.correspond.locate import build_index
+    from multimorph.correspond.remesh import resample
 
-    maps = [S for S, _ in embed_all(meshes, names)]
+    done = embed_all(meshes + meshes, names + names, methods=["area"] * count + ["conformal"] * count)
+    maps, conformal = [S for S, _ in done[:count]], [S for S, _ in done[count:]]
     t = time.perf_counter()
-    aligned = align_for_remesh(meshes, maps)
+    aligned = align_for_remesh(meshes, maps, conformal=conformal)
     t_align = time.perf_counter() - t
+    G = icosphere(6)[0]
     t = time.perf_counter()
-    remesh(meshes, aligned, grid="ico:6", samples=0)
+    for (V, F), S in zip(meshes, aligned):
+        resample(V, F, S, G, index=build_index(S, F))
     t_locate = time.perf_counter() - t
     t = time.perf_counter()
     remesh(meshes, aligned, grid="ico:6")
     t_remesh = time.perf_counter() - t
     without = t_align + t_remesh
-    print(f"  without embedding: {without:6.2f} s (align {t_align:.2f}, remesh {t_remesh:.2f} of which "
-          f"locating {t_locate:.2f}, the rest distances); goal <= {GOAL_WITHOUT:.0f} s for 8: "
+    print(f"  without embedding: {without:6.2f} s (align {t_align:.2f} given the conformal maps, remesh "
+          f"{t_remesh:.2f}: locating and placing all grid points {t_locate:.2f}, the rest the distances of the "
+          f"report); goal <= {GOAL_WITHOUT:.0f} s for 8: "
           f"{'meets' if without <= GOAL_WITHOUT and count == 8 else 'misses' if count == 8 else 'partial run'}")
+    print(f"  point location: {t_locate / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
 
 
 if __name__ == "__main__":

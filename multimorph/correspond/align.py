@@ -1,6 +1,15 @@
 """Alignment: make the N sphere maps agree, so that corresponding parts land on the same sphere points.
 
-Two stages, both on plain arrays:
+"auto" first tries intrinsic alignment, which no placement of the shapes can mislead:
+
+0. `field_params`: the log area ratio of a conformal map is its conformal factor, intrinsic, so the
+   Möbius-centred conformal maps of two poses of one body differ by a rotation, which the fields
+   find (coarse-to-fine search over SO(3), then least squares). Area-preserving maps have a flat
+   field: `assisted_params` embeds the shapes conformally too, aligns those, and fits each area
+   map's rotation to the correspondence they give. Rigid pre-alignment of posed surfaces turned
+   lion poses around (ICP fits them better back to front); this does not.
+
+Without usable fields (a sphere among the shapes), two stages, both on plain arrays:
 
 1. `rigid_align` moves every shape onto the first one (centroid, optional scale, principal axes,
    then ICP). Principal axes fix a frame only up to the signs (and, for nearly equal moments, the
@@ -15,6 +24,11 @@ Two stages, both on plain arrays:
    rigid frame stays fixed), searched over SO(3) and refined by robust fits to closest-point
    pairs, then a Möbius refinement, kept only where it beats the rotation clearly (a boost
    concentrates grid points on one side).
+
+The shapes are not moved by the alignment, but `rigid_motion` gives the rigid motion into the
+first shape's frame that the aligned maps imply (identity where the input placement fits as
+well), which `compatible.make_compatible` applies before remeshing, so that blends average
+corresponding points that are near each other in space.
 
 Only rotations and orientation-preserving Möbius maps are applied, so a fold-free map stays
 fold-free in exact arithmetic. In floating point two things need care. Conformal and Tutte maps
@@ -84,6 +98,7 @@ FIELD_RERANK = 256
 FIELD_REFINED = 8
 FIELD_BALLS = (0.2, 0.08, 0.03)  # radians: the local searches around the best rotations
 FIELD_BALL_ROTATIONS = 48
+FIELD_TABLE_LEVEL = 5  # the grid (10242 points) that larger maps' fields are read on for the search
 FIELD_PICK_LEVEL = 4  # the grid (2562 points) that picks among the locally refined rotations
 FIELD_SMOOTHING = 10  # halving steps towards the ring average
 FIELD_POLISH_NFEV = 30
@@ -759,6 +774,12 @@ def _field_rotation(ref, shape):
     from .grids import icosphere
 
     (S0, f0), (Sk, fk) = ref, shape
+    # the shape's field read once at the points of a fine grid, which the search then reads: the
+    # same cost for any mesh size (at most as coarse as a 10k-vertex map)
+    table = icosphere(FIELD_TABLE_LEVEL)[0]
+    if len(Sk) > len(table):
+        fk = fk[cKDTree(Sk).query(table)[1]]
+        Sk = table
     tree0, treek = cKDTree(S0), cKDTree(Sk)
     grids = {}
 
@@ -836,7 +857,7 @@ def field_params(meshes, maps):
     return out
 
 
-def assisted_params(meshes, maps):
+def assisted_params(meshes, maps, conformal=None):
     """Rotation params (6,) (see `mobius`) per map for maps without a usable area field (area-preserving maps),
     fitted to the correspondence that the shapes' conformal maps give: each shape is embedded
     conformally as well (`sphere.embed`, method "conformal"), those maps are aligned by their area
@@ -844,11 +865,14 @@ def assisted_params(meshes, maps):
     pre-alignment of their surfaces can), and every map but the first is then fitted, trimmed, to
     carry each vertex to the first map's position of its conformal partner (a rotation, trimmed
     least squares; the first map stays). None if the conformal
-    maps cannot be made or aligned."""
+    maps cannot be made or aligned. conformal: the shapes' conformal maps, if already made (the
+    embedding stage makes them in its worker processes)."""
     from ..sphere.embed import embed
 
     try:
-        conformal = [condition_map(stable_normalize(embed(V, F, method="conformal")), F) for V, F in meshes]
+        if conformal is None:
+            conformal = [embed(V, F, method="conformal") for V, F in meshes]
+        conformal = [condition_map(stable_normalize(S), F) for (_, F), S in zip(meshes, conformal)]
         params = field_params(meshes, conformal)
         if params is None:
             return None
@@ -966,15 +990,16 @@ def rigid_motion(meshes, maps, level: int = 3) -> list[tuple[np.ndarray, np.ndar
 
 
 def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, names=None,
-                     return_motions: bool = False):
+                     return_motions: bool = False, conformal=None):
     """The one call before `remesh(meshes, maps, ...)`: rigid alignment of the shapes (with scale,
     which only steers the maps), then `align_maps`, then, given landmarks (N index arrays of equal
     length), the landmark warp. meshes: N pairs (V_i, F_i); maps: N fold-free sphere maps S_i.
     Returns N fold-free maps S_i (n_i, 3); the shapes themselves are not moved. With
     return_motions also N rigid motions (R, t) that move each shape into the first's frame
     consistently with the maps (`rigid_motion`; identities for mode "none"), which a blend of the
-    shapes needs: corresponding points must be near each other in space, not only on the sphere."""
-    maps = _align_for_remesh(meshes, maps, mode, landmarks, names)
+    shapes needs: corresponding points must be near each other in space, not only on the sphere.
+    conformal: optional conformal maps of the shapes, for auto alignment of area maps."""
+    maps = _align_for_remesh(meshes, maps, mode, landmarks, names, conformal)
     if not return_motions:
         return maps
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
@@ -983,7 +1008,7 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     return maps, rigid_motion(meshes, maps)
 
 
-def _align_for_remesh(meshes, maps, mode, landmarks, names):
+def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None):
     if mode not in MODES:
         raise MultimorphError(f"align: unknown mode '{mode}'; use one of {', '.join(MODES)}")
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
@@ -996,7 +1021,7 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names):
         maps = [condition_map(S, F) for (_, F), S in zip(meshes, maps)]
         field = field_params(meshes, maps)
         if field is None and ASSIST:
-            field = assisted_params(meshes, maps)
+            field = assisted_params(meshes, maps, conformal)
     if field is not None:
         names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
         out = [transform_map(S, F, params=p, name=n) for (_, F), S, p, n in zip(meshes, maps, field, names)]

@@ -46,11 +46,12 @@ def _embed_job(job):
     return embed(V, F, method=method, return_info=True, name=name)
 
 
-def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None):
-    """Sphere maps of N meshes, in parallel worker processes when that pays.
-    Returns N pairs (S_i (n_i, 3), info dict)."""
+def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, methods=None):
+    """Sphere maps of N meshes, in parallel worker processes when that pays; methods: one method
+    per mesh instead of `method` for all. Returns N pairs (S_i (n_i, 3), info dict)."""
     workers = workers or min(len(meshes), os.cpu_count() or 1)
-    jobs = [(V, F, method, name) for (V, F), name in zip(meshes, names)]
+    methods = [method] * len(meshes) if methods is None else list(methods)
+    jobs = [(V, F, m, name) for (V, F), name, m in zip(meshes, names, methods)]
     parallel = workers > 1 and len(jobs) > 1 and sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
     pool = None
     if parallel:
@@ -94,12 +95,21 @@ def make_compatible(
         raise MultimorphError("at least two shapes are needed to make a compatible set")
     seconds = {}
     start = time.perf_counter()
-    embedded = embed_all(meshes, names, method=embed_method, workers=workers, progress=progress)
+    # auto alignment of area maps goes through conformal maps (align.assisted_params): made here,
+    # in the same worker processes
+    assist = align == "auto" and embed_method == "area"
+    jobs = meshes + meshes if assist else meshes
+    embedded = embed_all(jobs, names + names if assist else names, method=embed_method, workers=workers,
+                         progress=progress, methods=[embed_method] * len(meshes) + ["conformal"] * len(meshes)
+                         if assist else None)
+    conformal = [S for S, _ in embedded[len(meshes):]] if assist else None
+    embedded = embedded[: len(meshes)]
     maps = [S for S, _ in embedded]
     seconds["embed"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    maps, motions = align_for_remesh(meshes, maps, mode=align, landmarks=landmarks, names=names, return_motions=True)
+    maps, motions = align_for_remesh(meshes, maps, mode=align, landmarks=landmarks, names=names,
+                                     return_motions=True, conformal=conformal)
     if correspond == "remesh":
         # every shape into the first's frame, as the maps pair them: a blend averages positions.
         # (merge keeps every input exactly where it is, by its contract)
