@@ -98,7 +98,7 @@ FIELD_RERANK = 256
 FIELD_REFINED = 8
 FIELD_BALLS = (0.2, 0.08, 0.03)  # radians: the local searches around the best rotations
 FIELD_BALL_ROTATIONS = 48
-FIELD_TABLE_LEVEL = 5  # the grid (10242 points) that larger maps' fields are read on for the search
+FIELD_TABLE = (256, 512)  # latitude x longitude cells of the table the search reads fields from
 FIELD_PICK_LEVEL = 4  # the grid (2562 points) that picks among the locally refined rotations
 FIELD_SMOOTHING = 10  # halving steps towards the ring average
 FIELD_POLISH_NFEV = 30
@@ -774,22 +774,30 @@ def _field_rotation(ref, shape):
     from .grids import icosphere
 
     (S0, f0), (Sk, fk) = ref, shape
-    # the shape's field read once at the points of a fine grid, which the search then reads: the
-    # same cost for any mesh size (at most as coarse as a 10k-vertex map)
-    table = icosphere(FIELD_TABLE_LEVEL)[0]
-    if len(Sk) > len(table):
-        fk = fk[cKDTree(Sk).query(table)[1]]
-        Sk = table
-    tree0, treek = cKDTree(S0), cKDTree(Sk)
+    tree0 = cKDTree(S0)
+    # the shape's field read once into a latitude-longitude table (nearest vertex of each cell
+    # centre), which the search reads by index arithmetic: a KD-tree query per point and rotation
+    # cost 1 s per pair of shapes
+    H, W = FIELD_TABLE
+    theta = (np.arange(H) + 0.5) * np.pi / H
+    phi = (np.arange(W) + 0.5) * 2 * np.pi / W - np.pi
+    centres = np.stack([np.outer(np.sin(theta), np.cos(phi)), np.outer(np.sin(theta), np.sin(phi)),
+                        np.outer(np.cos(theta), np.ones(W))], axis=2).reshape(-1, 3)
+    table = fk[cKDTree(Sk).query(centres)[1]]
     grids = {}
+
+    def read(X):
+        i = np.minimum((np.arccos(np.clip(X[:, 2], -1.0, 1.0)) * (H / np.pi)).astype(np.int64), H - 1)
+        j = np.minimum(((np.arctan2(X[:, 1], X[:, 0]) + np.pi) * (W / (2 * np.pi))).astype(np.int64), W - 1)
+        return table[i * W + j]
 
     def rank(Rs, level):
         if level not in grids:
             G = icosphere(level)[0]
             grids[level] = (G, f0[tree0.query(G)[1]])
         G, g0 = grids[level]
-        _, j = treek.query(np.einsum("rji,kj->rki", Rs, G).reshape(-1, 3), workers=WORKERS)  # R^T g
-        return ((fk[j].reshape(len(Rs), -1) - g0) ** 2).mean(axis=1)
+        values = read(np.einsum("rji,kj->rki", Rs, G).reshape(-1, 3))  # at R^T g
+        return ((values.reshape(len(Rs), -1) - g0) ** 2).mean(axis=1)
 
     Rs = quasi_uniform_rotations(FIELD_ROTATIONS)
     Rs = Rs[np.argsort(rank(Rs, FIELD_COARSE_LEVEL))[:FIELD_RERANK]]
