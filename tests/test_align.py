@@ -163,7 +163,7 @@ def test_area_field_tells_conformal_maps_from_area_maps():
     threshold, so the field aligns them) and nearly flat on an area-preserving map (below it, so
     alignment falls back to the shapes' positions). The centred map has its area centroid at the
     origin."""
-    V, F = read(LIONS / "lion-reference.obj")
+    V, F = read(MESHES / "genus0" / "spot.obj")
     spreads = {}
     for method in ("conformal", "area"):
         S = embed(V, F, method=method)
