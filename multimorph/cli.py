@@ -212,7 +212,8 @@ def _add_set_options(p, correspond=True):
         p.add_argument("--correspond", choices=["remesh", "merge"], default="remesh",
                        help="how raw meshes are made compatible (default remesh)")
     p.add_argument("--grid", default="ico:5",
-                   help="common sphere grid: ico:L, uv:MxP, template:K (0-based input K) or a sphere mesh file (default ico:5)")
+                   help="common sphere grid: ico:L, adaptive:K (K vertices refined where the shapes need them), uv:MxP, "
+                        "template:K (0-based input K) or a sphere mesh file (default ico:5)")
     p.add_argument("--max-error", type=float, default=None, metavar="E",
                    help="refine the grid until every shape is within E of the bounding-box diagonal")
     p.add_argument("--max-vertices", type=int, default=None, metavar="N", help="stop refining at N vertices")
