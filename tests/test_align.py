@@ -270,3 +270,55 @@ def test_make_compatible_moves_shapes_into_the_first_frame():
     motion = report["motions"][1]
     assert np.allclose(np.array(motion["rotation"]) @ R, np.eye(3), atol=0.05)
     assert report["motions"][0]["rotation"] == np.eye(3).tolist()
+
+
+def _angles(A, B):
+    return np.arccos(np.clip(np.einsum("ij,ij->i", A, B), -1.0, 1.0))
+
+
+def test_is_round_tells_spheres_from_other_shapes():
+    S, F = icosphere(3)
+    w = np.ones(len(S))
+    assert align.is_round(2.5 * S + [1.0, -2.0, 3.0], w)
+    assert not align.is_round(S * [1.0, 1.0, 1.01], w)
+    V, G = read(SPOT)
+    assert not align.is_round(V, np.ones(len(V)))
+
+
+def test_a_round_sphere_among_conformal_maps_keeps_the_field_alignment(spot, monkeypatch):
+    """A sphere's conformal field is flat, yet the field search still aligns the other maps, and
+    the sphere gets no search at all (any rotation fits it)."""
+    V, F, S = spot
+    Q = Rotation.random(random_state=5).as_matrix()
+    G, GF = icosphere(3)
+    R = Rotation.random(random_state=6).as_matrix()
+    Gmap = align.stable_normalize(G @ R.T)
+
+    def no_fallback(*args):
+        raise AssertionError("the slow path was taken")
+
+    monkeypatch.setattr(align, "_fallback_rotation", no_fallback)
+    params = align.field_params([(V, F), (V, F), (3.0 * G, GF)], [S, S @ Q.T, Gmap])
+    assert params is not None
+    A, B = align.mobius(S, params[0]), align.mobius(S @ Q.T, params[1])
+    assert _angles(A, B).max() < 1e-3
+    # turned like the reference's map from the reference's directions: back in space, the sphere's
+    # map points where its surface does
+    R0 = align.direction_rotation(V, F, align.area_field(V, F, S)[1])
+    assert _angles(align.mobius(Gmap, params[2]) @ R0.T, G).max() < 1e-2
+
+
+def test_a_shape_without_a_field_among_shapes_with_one_is_aligned_by_position(spot):
+    """Spot's area map (flat field, not round) next to its conformal map: aligned by the shapes'
+    positions, nearly as well as the best rotation between the two maps (known here, since both
+    map the same vertices)."""
+    V, F, S = spot
+    A = embed(V, F, method="area")
+    Q = Rotation.random(random_state=7).as_matrix()
+    params = align.field_params([(V, F), (V, F)], [S, A @ Q.T])
+    assert params is not None
+    X, Y = align.mobius(S, params[0]), align.mobius(A @ Q.T, params[1])
+    w = align._vertex_areas(V, F)
+    best = A @ Q.T @ align.kabsch(A @ Q.T, X, w).T
+    assert np.average(_angles(X, A @ Q.T), weights=w) > 0.5
+    assert np.average(_angles(X, Y), weights=w) < 1.5 * np.average(_angles(X, best), weights=w) + 0.02

@@ -90,7 +90,10 @@ SMALL_SHIFT = 0.02
 # area fields (`area_field`): log area ratios clipped (conformal maps of limbs reach e^70), the
 # area-weighted spread above which a field aligns maps (conformal maps: ~2; area maps: ~0.1)
 FIELD_CLIP = (-4.0, 8.0)
-FIELD_MIN_SPREAD = 0.5
+# a field's area-weighted spread that makes it usable: area maps measured 0.001-0.08 (50k-vertex
+# samples, spot, bunny), conformal maps 0.27 (cube, 50k) to 3.5; a sphere's conformal map ~0
+FIELD_MIN_SPREAD = 0.2
+SPHERE_TOLERANCE = 1e-3  # relative radial spread below which a shape is a round sphere
 FIELD_ROTATIONS = 4096
 FIELD_COARSE_LEVEL = 2  # icosphere levels of the coarse and fine search grids (162, 642 points)
 FIELD_FINE_LEVEL = 3
@@ -842,23 +845,61 @@ def _polish_rotation(R, ref, shape):
     return Rotation.from_rotvec(x).as_matrix()
 
 
+def _field_spread(w, f) -> float:
+    """Area-weighted standard deviation of a field f (n,) with vertex weights w (n,)."""
+    return float(np.sqrt(np.average((f - np.average(f, weights=w)) ** 2, weights=w)))
+
+
+def is_round(V, w) -> bool:
+    """Whether the shape V (n, 3) is a round sphere (every vertex at one distance from the
+    w-weighted centroid, to SPHERE_TOLERANCE): every rotation of its map fits it equally."""
+    r = np.linalg.norm(V - np.average(V, axis=0, weights=w), axis=1)
+    return bool(np.ptp(r) <= SPHERE_TOLERANCE * r.mean())
+
+
+def _fallback_rotation(meshes, ref, k, Sc_ref, Sc_k):
+    """The rotation R (3, 3) of shape k's centred map Sc_k onto the reference's centred map
+    Sc_ref by the shapes' positions (`rigid_align` of the pair, then `fit_params`' search), for a
+    shape without a usable area field among shapes with one."""
+    pair = [meshes[ref], meshes[k]]
+    transforms = rigid_align(pair, scale=True)
+    aligned = [(apply_rigid(V, tr), F) for (V, F), tr in zip(pair, transforms)]
+    R_dir = [direction_rotation(V, F, S) for (V, F), S in zip(aligned, (Sc_ref, Sc_k))]
+    # the rotation choice (the last); fit_params moves the reference by R_dir[0], undone here
+    p = fit_params(aligned, [Sc_ref, Sc_k], R_dir)[1][-1]
+    return R_dir[0].T @ Rotation.from_rotvec(p[:3]).as_matrix()
+
+
 def field_params(meshes, maps):
-    """Möbius params (6,) per map when every map's area field has spread (conformal maps), else
-    None: each map centred, every map but the first rotated so that its field agrees with the
-    first's (`_field_rotation`). meshes: N pairs (V_i, F_i) (the shapes need not be aligned: the
-    field is intrinsic); maps: N maps S_i."""
+    """Möbius params (6,) per map, or None when no map has an area field with spread (area-preserving
+    maps): each map centred, and every map rotated so that its field agrees with the reference's
+    (`_field_rotation`; the reference is the first map with a field, which stays). Decided per
+    shape: a round sphere (its conformal field is flat) needs no search, since every rotation fits
+    it equally (it is turned consistently with the reference's placement); any other shape without a field is aligned to the reference by the shapes'
+    positions (`_fallback_rotation`, slower). meshes: N pairs (V_i, F_i) (the shapes need not be
+    aligned: the field is intrinsic); maps: N maps S_i."""
     fields = [area_field(V, F, S) for (V, F), S in zip(meshes, maps)]
-    if not all(float(np.sqrt(np.average((f - np.average(f, weights=w)) ** 2, weights=w))) >= FIELD_MIN_SPREAD
-               for w, _, f in fields):
+    usable = [_field_spread(w, f) >= FIELD_MIN_SPREAD for w, _, f in fields]
+    if not any(usable):
         return None
+    ref = usable.index(True)
+    round_ = [not u and is_round(V, w) for (V, _), u, (w, _, _) in zip(meshes, usable, fields)]
+    ref_field = (meshes[ref][1], fields[ref][1], fields[ref][2])
     out = []
-    ref = (meshes[0][1], fields[0][1], fields[0][2])
     for k, ((V, F), S, (_, Sc, f)) in enumerate(zip(meshes, maps, fields)):
-        if k == 0:
+        if k == ref:
             target = Sc
-        else:
-            R = _polish_rotation(_field_rotation(ref[1:], (Sc, f)), ref, (F, Sc, f))
+        elif round_[k]:
+            # no search: every rotation fits the sphere's surface equally; this one turns its map
+            # as the reference's map is turned from the reference's directions in space, so that
+            # the sphere stays in its input frame when the shapes are moved into the first's
+            R = direction_rotation(*meshes[ref], fields[ref][1]).T @ direction_rotation(V, F, Sc)
             target = normalize(Sc @ R.T)
+        elif usable[k]:
+            R = _polish_rotation(_field_rotation(ref_field[1:], (Sc, f)), ref_field, (F, Sc, f))
+            target = normalize(Sc @ R.T)
+        else:
+            target = normalize(Sc @ _fallback_rotation(meshes, ref, k, fields[ref][1], Sc).T)
         # the centring and the rotation as one Möbius map, fitted on a subset of the vertices
         pick = np.linspace(0, len(S) - 1, min(len(S), FIELD_FIT_POINTS)).astype(np.int64)
         out.append(fit_mobius(S[pick], target[pick]))
