@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 import multimorph
 from multimorph.samples import ellipsoid, icosphere
 from multimorph.sphere import mobius
+from multimorph.sphere.authalic import area_map
 from multimorph.sphere.conformal import conformal_map, one_pole_map, two_pole_map
-from multimorph.sphere.tutte import tutte_map
+from multimorph.sphere.tutte import centre_by_safe_steps, centre_if_safe, tutte_map
 
 from conftest import MESHES
 
@@ -115,6 +116,36 @@ def sliver_cylinder(segments=300):
                    np.column_stack([np.full(segments, bot), j, i]),
                    np.column_stack([np.full(segments, top), segments + i, segments + j])])
     return V, F
+
+
+def split_4to1(V, F):
+    """Every triangle split into four at its edge midpoints (flat: the surface is unchanged)."""
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    edges, inv = np.unique(E, axis=0, return_inverse=True)
+    ab, bc, ca = (len(V) + inv.reshape(3, len(F))).reshape(3, -1)
+    a, b, c = F.T
+    V2 = np.vstack([V, 0.5 * (V[edges[:, 0]] + V[edges[:, 1]])])
+    F2 = np.concatenate([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
+    return V2, F2
+
+
+def face_excess(S, F):
+    """Spherical excess (solid angle) of every face by L'Huilier's theorem, (m,)."""
+    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
+
+    def arc(u, v):
+        return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
+
+    x, y, z = arc(b, c), arc(c, a), arc(a, b)
+    s = 0.5 * (x + y + z)
+    t = np.tan(s / 2) * np.tan((s - x) / 2) * np.tan((s - y) / 2) * np.tan((s - z) / 2)
+    return 4.0 * np.arctan(np.sqrt(np.maximum(t, 0.0)))
+
+
+def mean_abs_log_area_ratio(V, F, S):
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    omega = face_excess(S, F)
+    return float(np.mean(np.abs(np.log((omega / omega.sum()) / (area / area.sum())))))
 
 
 def min_angle_deg(V, F):
@@ -319,3 +350,79 @@ def test_raised_weights_stay_local_on_a_mesh_with_slivers():
     assert 0 < info["raised_weights"] < 20
     assert info["pole_resolved"] > 0
     assert mean_angle_error_deg(V, F, S) < 1.79
+
+
+@pytest.mark.parametrize("name", ["decimated-max.obj", "spot.obj"])
+def test_split_meshes_are_centred_evenly_and_area_maps_reach_the_goal(name):
+    # the 4:1 split leaves the surface as it was, so its conformal map must share the sphere as
+    # evenly as the unsplit mesh's: on decimated-max the full centring Möbius map flips 6 slivers,
+    # and a map left uncentred had mean |log area ratio| 5.6 against 0.68
+    V0, F0 = multimorph.read(GENUS0 / name)
+    V, F = split_4to1(V0, F0)
+    assert len(F) == 4 * len(F0) and np.isclose(vertex_area_weights(V, F).sum(), vertex_area_weights(V0, F0).sum())
+    S, info = multimorph.embed(V, F, method="conformal", return_info=True)
+    assert_bijective(S, F, len(V))
+    assert info["fallback"] is None and info["centred"] is True
+    w = vertex_area_weights(V, F)
+    assert np.linalg.norm(w @ S / w.sum()) < 1e-9
+    S0 = multimorph.embed(V0, F0, method="conformal")
+    assert mean_abs_log_area_ratio(V, F, S) <= mean_abs_log_area_ratio(V0, F0, S0) + 0.1
+    assert mean_angle_error_deg(V, F, S) <= mean_angle_error_deg(V0, F0, S0) + 0.1
+    # the area map, by default and started from the conformal map (from the uncentred one it
+    # stalled at 0.17 on decimated-max)
+    for A in (multimorph.embed(V, F), area_map(V, F, S0=S)):
+        assert_bijective(A, F, len(V))
+        assert mean_abs_log_area_ratio(V, F, A) <= 0.05
+
+
+def with_caps(X, F, edges, eps):
+    """A vertex inserted into the face on the left of each edge (i, j), at the edge's midpoint moved
+    towards the face's third corner by eps times the edge length, and normalized to the sphere:
+    the face splits into three, one of them a cap (an angle near 180°) that a Möbius map of the
+    sphere can flip. X (n, 3), F (m, 3), edges (k, 2) -> (X', F')."""
+    X, F = X.copy(), F.copy()
+    for i, j in edges:  # a short loop over a few edges of a small test mesh
+        hit = np.flatnonzero(((F == i) & (np.roll(F, -1, axis=1) == j)).any(axis=1))
+        if len(hit) != 1:
+            continue
+        f = hit[0]
+        tri = np.roll(F[f], -int(np.flatnonzero(F[f] == i)[0]))
+        y = tri[2]
+        mid = 0.5 * (X[i] + X[j])
+        p = mid + eps * np.linalg.norm(X[j] - X[i]) * (X[y] - mid) / np.linalg.norm(X[y] - mid)
+        m = len(X)
+        X = np.vstack([X, p / np.linalg.norm(p)])
+        F = np.vstack([np.delete(F, f, axis=0), [[i, j, m], [i, m, y], [m, j, y]]])
+    return X, F
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), strength=st.floats(0.5, 0.95), eps=st.floats(1e-6, 1e-3))
+def test_centring_never_folds_a_sliver(seed, strength, eps):
+    # a map made off centre, with caps inserted in that frame: centring it bends their long edges'
+    # great circles to circles, and the full centring Möbius map flips some (14 to 26 of the 40
+    # here); the centred map returned must not fold
+    V0, F0 = icosphere(3)
+    rng = np.random.default_rng(seed)
+    c = rng.normal(size=3)
+    S0 = mobius.boost(V0, c * strength / np.linalg.norm(c))
+    assume(np.count_nonzero(dets(S0, F0) <= 0) == 0)
+    E = np.concatenate([F0[:, [0, 1]], F0[:, [1, 2]], F0[:, [2, 0]]])
+    edges = E[rng.choice(len(E), size=40, replace=False)]
+    S0, F = with_caps(S0, F0, edges, eps)
+    V, F_check = with_caps(V0, F0, edges, eps)
+    assert np.array_equal(F, F_check)
+    assume(np.count_nonzero(dets(S0, F) <= 0) == 0)
+    w = vertex_area_weights(V, F)
+    start = np.linalg.norm(w @ S0 / w.sum())
+    S, centred, folds, _ = centre_if_safe(S0, F, w)
+    assert folds == 0
+    assert_bijective(S, F, len(V))
+    end = np.linalg.norm(w @ S / w.sum())
+    # the caps the path flips are repaired as it reaches them, all the way to the centre
+    assert centred and end < 1e-9
+    # the pure Möbius path (no sliver repair) stops before a flip, never after
+    P, repaired = centre_by_safe_steps(S0, F, w, repair=False)
+    assert repaired == 0
+    assert_bijective(P, F, len(V))
+    assert np.linalg.norm(w @ P / w.sum()) <= start

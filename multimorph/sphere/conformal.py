@@ -232,9 +232,11 @@ def one_pole_map(V, F, p=None, max_passes: int = 4) -> tuple[np.ndarray, dict]:
     zeta[p] = 0.0
     zeta, resolved = resolve_pole(zeta, L, F, p)
     S = mobius.inverse_stereographic_south(zeta)
-    S, centred, folds = centre_if_safe(S, F, weights)
+    S, centred, folds, fixed = centre_if_safe(S, F, weights)
     info = {"poles": 1, "centred": centred, "puncture": int(p), "raised_weights": int(raised), "pole_shear": shear,
             "pole_resolved": int(resolved)}
+    if fixed:
+        info["slivers_fixed"] = fixed  # flipped by the centring Möbius map, repaired
     if folds is not None:
         info["_folds"] = folds  # counted already; conformal_map need not count again
     return S, info
@@ -413,7 +415,7 @@ def conformal_map(V, F) -> tuple[np.ndarray, dict]:
         if 0 < folds <= max(8, len(F) // 2000):
             # a few slivers flipped by the projection: a local repair keeps the map
             S, left = fix_slivers(S, F)
-            info["slivers_fixed"] = folds - left
+            info["slivers_fixed"] = info.get("slivers_fixed", 0) + folds - left
             folds = left
         valid = folds == 0 and quality.coverage_error(S, F) <= 1e-9
         # prefer a valid map, then a centred one, then one that needed no repair, then fewer folds

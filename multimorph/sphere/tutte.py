@@ -12,8 +12,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+from ..errors import MeshTopologyError
 from ..mesh.laplacian import adjacency, cotangents, vertex_areas
-from . import mobius
+from . import mobius, quality
 from .sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
 
 
@@ -116,19 +117,131 @@ def planar_folds(z, F, p) -> np.ndarray:
     return np.flatnonzero(bad)
 
 
-def centre_if_safe(S, F, vertex_weights) -> tuple[np.ndarray, bool, int | None]:
-    """Möbius-centre S (n, 3) (area-weighted centroid at 0) unless that folds a face: a Möbius map
-    moves the vertices conformally, but the flat-cornered triangle of a sliver can flip when its
-    three vertices no longer lie on nearly the same great circle. Returns the map, whether it
-    was centred, and its number of folded faces if that was counted (None otherwise)."""
-    from . import quality
+# a centring Möbius map that flips at most this many faces (or one in 2000) is kept with its slivers
+# repaired one by one; up to this share of the faces, by local untangling (more is no sliver repair)
+CENTRE_REPAIR_FACES = 8
+CENTRE_UNTANGLE_SHARE = 0.05
+# bisections of a blocked centring step, and the centroid norm below which a map counts as centred
+CENTRE_BISECTIONS = 12
+CENTRED = 1e-9
 
+
+def _centred(S, vertex_weights) -> bool:
+    w = np.asarray(vertex_weights, dtype=np.float64)
+    return bool(np.linalg.norm(w @ S) / w.sum() < CENTRED)
+
+
+def _unfolded(S, F):
+    return bool(np.isfinite(S).all() and np.all(quality.orientation(S, F) > 0.0))
+
+
+def _repaired_slivers(S, F):
+    """S (n, 3) with its flipped slivers repaired, and their number; (None, 0) if they are more
+    than CENTRE_UNTANGLE_SHARE of the faces, or the repair fails, or the faces would no longer
+    cover the sphere once. A few are repaired one by one (`conformal.fix_slivers`: a corner moved
+    just across the great circle of the other two), more by local untangling (`foldfree.untangle`)."""
+    from .conformal import fix_slivers  # conformal imports this module
+    from .foldfree import untangle
+
+    k = quality.folds(S, F) if np.isfinite(S).all() else len(F)
+    if k > max(CENTRE_REPAIR_FACES, CENTRE_UNTANGLE_SHARE * len(F)):
+        return None, 0
+    R = None
+    if k <= max(CENTRE_REPAIR_FACES, len(F) // 2000):
+        R, left = fix_slivers(S, F)
+        if left:
+            R = None
+    if R is None:
+        try:
+            R = untangle(S, F)
+        except MeshTopologyError:
+            return None, 0
+    if not (_unfolded(R, F) and quality.coverage_error(R, F) <= 1e-9):
+        return None, 0
+    return R, k
+
+
+def _safe_or_repaired(S, F, repair):
+    """(S, 0) if S (n, 3) has no folded face, else (its repair, the faces repaired) if repair and
+    `_repaired_slivers` can, else (None, 0)."""
+    if _unfolded(S, F):
+        return S, 0
+    return _repaired_slivers(S, F) if repair else (None, 0)
+
+
+def centre_by_safe_steps(S, F, vertex_weights, tol: float = 1e-12, max_iter: int = 100,
+                         repair: bool = True) -> tuple[np.ndarray, int]:
+    """The Newton steps of `mobius.center` without folding a face of F: S (n, 3), fold-free, -> the
+    most centred map reached, (n, 3), and the number of slivers repaired on the way. A Möbius map
+    keeps circles but not great circles, so a sliver (three corners nearly on one great circle) can
+    flip: a step is kept if it folds no face, or (repair=True) only a few that `_repaired_slivers`
+    repairs; any other is shortened to the largest fraction of its boost that is (bisected), so that
+    the slivers are repaired a few at a time as the path reaches them."""
+    w = np.asarray(vertex_weights, dtype=np.float64)
+    w = w / w.sum()
+    repaired = 0
+    for _ in range(max_iter):
+        mu = w @ S
+        if np.linalg.norm(mu) < tol:
+            break
+        M = (S * w[:, None]).T @ S
+        try:
+            c = 0.5 * np.linalg.solve(np.eye(3) - M, mu)
+        except np.linalg.LinAlgError:
+            c = 0.5 * mu
+        nc = np.linalg.norm(c)
+        if not np.isfinite(nc) or nc == 0.0:
+            break
+        if nc > 0.5:
+            c *= 0.5 / nc
+        T, k = _safe_or_repaired(mobius.boost(S, c), F, repair)
+        if T is None:
+            # the largest fraction of this step that is safe or can be repaired, by bisection
+            lo, hi = 0.0, 1.0
+            for _ in range(CENTRE_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                X, kx = _safe_or_repaired(mobius.boost(S, mid * c), F, repair)
+                if X is None:
+                    hi = mid
+                else:
+                    lo, T, k = mid, X, kx
+            if T is None:
+                break
+        if not np.linalg.norm(w @ T) < np.linalg.norm(mu):
+            break
+        S = T
+        repaired += k
+    return S, repaired
+
+
+def centre_if_safe(S, F, vertex_weights) -> tuple[np.ndarray, bool, int | None, int]:
+    """Möbius-centre S (n, 3) (area-weighted centroid at 0) without folding a face: a Möbius map
+    moves the vertices conformally, but the flat-cornered triangle of a sliver can flip when its
+    three vertices no longer lie on nearly the same great circle (decimated-max.obj split 4:1 at
+    its edge midpoints: 6 of 42k faces). If the full centring flips a few slivers, they are
+    repaired locally (`_repaired_slivers`); otherwise the map is centred by steps that stop where
+    more would flip than can be repaired, repairing them as they come (`centre_by_safe_steps`).
+    Returns the map, whether it is centred (centroid norm below CENTRED), its number of folded
+    faces if that was counted (None otherwise), and the number of slivers repaired."""
     C, _ = mobius.center(S, vertex_weights)
     if np.isfinite(C).all():
         k = quality.folds(C, F)
-        if k == 0 or k <= quality.folds(S, F):
-            return C, True, k
-    return S, False, None
+        if k == 0:
+            return C, True, 0, 0
+        folds_S = quality.folds(S, F) if np.isfinite(S).all() else len(F)
+        if k <= folds_S:
+            return C, True, k, 0
+        R, fixed = _repaired_slivers(C, F)
+        if R is not None:
+            # the repair moved a few corners off the centred positions: centre again, safely
+            R, more = centre_by_safe_steps(R, F, vertex_weights)
+            return R, _centred(R, vertex_weights), 0, fixed + more
+    else:
+        folds_S = quality.folds(S, F) if np.isfinite(S).all() else len(F)
+    if folds_S == 0:
+        P, fixed = centre_by_safe_steps(S, F, vertex_weights)
+        return P, _centred(P, vertex_weights), 0, fixed
+    return S, False, None, 0
 
 
 def to_sphere(z, p, vertex_weights, F=None) -> np.ndarray:
