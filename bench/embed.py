@@ -9,7 +9,7 @@ vertices, so any size can be made) from 50k to 500k vertices, median of 3 runs a
 fitted exponent of seconds ~ vertices^k. Seconds are wall clock of embed() (input checks, map,
 verification; not the quality report); CPU seconds (of the same, the report's measured again and
 subtracted) are printed too, since a busy machine slows wall clock. Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES]
-[--runs K] [--no-scaling] (--quick: no igea, sizes to 100k; --full: also the area map at 500k
+[--runs K] [--no-scaling] (--quick: no igea nor the split armadillo, sizes to 100k; --full: also the area map at 500k
 vertices, which takes minutes; --only: part 1 only for the meshes whose name contains one of the
 comma-separated words, "none" for no mesh; --methods: comma-separated subset of the methods;
 --runs: runs at 50k for the median, default 3).
@@ -53,6 +53,19 @@ def ellipsoid(c):
     return V * np.array([1.0, 1.0, c]), F
 
 
+def split4(V, F):
+    """Every triangle of F split into 4 at its edge midpoints, (V2, F2): the same surface, 4x the
+    faces, with its slivers and thin parts intact (unlike a remeshing)."""
+    n = len(V)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    key, inv = np.unique(E.min(axis=1) * n + E.max(axis=1), return_inverse=True)
+    V2 = np.vstack([V, 0.5 * (V[key // n] + V[key % n])])
+    m01, m12, m20 = (n + inv.reshape(3, -1))
+    F2 = np.concatenate([np.stack([F[:, 0], m01, m20], 1), np.stack([m01, F[:, 1], m12], 1),
+                         np.stack([m20, m12, F[:, 2]], 1), np.stack([m01, m12, m20], 1)])
+    return V2, F2
+
+
 def meshes(quick, words=None):
     def wanted(name):
         return words is None or any(w in name for w in words)
@@ -61,6 +74,9 @@ def meshes(quick, words=None):
         if quick and path.stat().st_size > 5_000_000 or not wanted(path.stem):
             continue
         yield path.stem, *multimorph.read(path)
+    # a real scan at the size of the time goal (58,342 vertices): slower than the bumpy sphere
+    if not quick and wanted("armadillo split 4:1"):
+        yield "armadillo split 4:1", *split4(*multimorph.read(GENUS0 / "armadillo.obj"))
     for name in samples.SHAPES:
         if wanted(f"sample {name}"):
             yield f"sample {name}", *samples.make(name)
@@ -126,6 +142,11 @@ def main():
             if m == "area" and r["area_distortion"] > 0.05:
                 ok = False
                 notes.append("area goal 0.05 missed")
+            # the time goal is for 50k vertices; a larger mesh gets it scaled linearly
+            budget = 3.0 * r["vertices"] / 50_000
+            if m == "area" and r["vertices"] >= 50_000 and r["cpu"] > budget:
+                ok = False
+                notes.append(f"time goal {budget:.1f} cpu s (3 s at 50k) missed")
             if not ok:
                 misses.append(f"{name} {m}")
             print(f"{name:28s} {m:9s} {r['vertices']:7d} {r['folds']:5d} {r['coverage_error']:8.1e} "
