@@ -169,3 +169,40 @@ def test_directed_distances_faces(spot):
     pts = np.vstack([V, sample_surface(V, F, 500, seed=0)])
     q = closest_point_on_triangles(pts, W[G[near, 0]], W[G[near, 1]], W[G[near, 2]])
     assert np.allclose(np.linalg.norm(q - pts, axis=1), d)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1, 3, 16, 64]))
+def test_any_number_of_first_neighbours_gives_the_brute_force_answer(seed, neighbours):
+    """Few neighbours leave most points unproven (the fixed-radius search finishes them), many prove
+    nearly all at once: the distances are exact either way."""
+    V, F = mixed_mesh(seed % 1000)
+    rng = np.random.default_rng(seed)
+    points = np.vstack([sample_surface(V, F, 60, seed=seed % 1000) + 0.01 * rng.normal(size=(60, 3)),
+                        2 * rng.normal(size=(20, 3))])
+    old = distance.NEIGHBOURS
+    try:
+        distance.NEIGHBOURS = neighbours
+        d = point_mesh_distance(points, V, F)
+    finally:
+        distance.NEIGHBOURS = old
+    assert np.allclose(d, brute_force(points, V, F), rtol=1e-10, atol=1e-13)
+
+
+def test_vertices_known_on_b_are_zero_and_the_samples_unchanged(spot):
+    """A remesh's vertices lie on the original's triangles: vertices_on_b takes their distances as 0
+    (the full search agrees to rounding) and computes the area samples exactly as without it."""
+    V, F = spot
+    S, G = icosphere(3)
+    rng = np.random.default_rng(4)
+    face = rng.integers(0, len(F), size=len(S))
+    b = rng.dirichlet(np.ones(3), size=len(S))
+    W = np.einsum("kj,kjc->kc", b, V[F[face]])  # G's vertices placed on spot's triangles
+    full, on_full, near_full = directed_distances(W, G, V, F, samples=300)
+    known, on, near = directed_distances(W, G, V, F, samples=300, vertices_on_b=True)
+    n = len(W)
+    diag = np.linalg.norm(np.ptp(V, axis=0))
+    assert (known[:n] == 0).all() and (near[:n] == -1).all()
+    assert full[:n].max() < 1e-12 * diag
+    assert np.array_equal(known[n:], full[n:]) and np.array_equal(on, on_full)
+    assert np.array_equal(near[n:], near_full[n:])

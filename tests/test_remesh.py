@@ -2,6 +2,7 @@
 adaptive refinement, and MorphSet files."""
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -317,3 +318,19 @@ def test_refinement_splits_the_edges_long_on_the_surface():
     assert ru["shapes"][0]["hausdorff"] > 0.05
     assert ra["shapes"][0]["hausdorff"] <= 0.005
     assert longest(ms.P[0], ms.F) <= 0.1 * diag < 0.3 * longest(uniform.P[0], uniform.F)
+
+
+def test_distances_measured_in_worker_processes_equal_the_sequential_ones(shapes, monkeypatch):
+    # the module, not the function that multimorph.correspond exports under its name
+    rm = sys.modules["multimorph.correspond.remesh"]
+    meshes, maps = shapes
+    monkeypatch.setattr(rm, "DISTANCE_WORKERS", 1)
+    _, one = remesh(meshes, maps, grid="ico:3", samples=1000)
+    monkeypatch.setattr(rm, "DISTANCE_WORKERS", 2)
+    monkeypatch.setattr(rm, "PARALLEL_MIN_POINTS", 0)
+    events = []
+    _, two = remesh(meshes, maps, grid="ico:3", samples=1000, progress=lambda *e: events.append(e))
+    for a, b in zip(one["shapes"], two["shapes"]):
+        assert (a["hausdorff"], a["rms"]) == (b["hausdorff"], b["rms"])
+        assert b["seconds"]["distance"] > 0
+    assert ("distance", 3, 3) in events

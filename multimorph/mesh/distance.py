@@ -17,6 +17,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 FIRST_CANDIDATES = 2
+NEIGHBOURS = 16  # nearest pieces per point searched at once; points whose answer lies farther go to `_within`
+WORKERS = 1  # KD-tree query threads
 CHUNK = 32768  # points per batch, to bound memory
 BLOCK = 8192  # point-triangle pairs per vectorized step
 MAX_PAIRS = 1 << 22  # point-piece pairs per fixed-radius search, to bound memory
@@ -152,7 +154,8 @@ class _Search:
         # every point of a triangle is within rho of one of its pieces' centroids
         self.rho = ((radius / pieces) * (1 + 1e-9))[self.owner]
         self.radius = float(self.rho.max())
-        self.tree = cKDTree(np.concatenate(points))
+        # unbalanced: half the build time, queries as fast
+        self.tree = cKDTree(np.concatenate(points), balanced_tree=False)
 
     def exact(self, p, faces):
         q = np.empty_like(p)
@@ -223,6 +226,32 @@ def _within(search, p, bound):
     return best, closest, face
 
 
+def _fixed_candidates(search, p):
+    """Exact distance (r,), closest point (r, 3), face (r,) and proven (r,) for points p (r, 3)
+    from their NEIGHBOURS nearest pieces alone: the first FIRST_CANDIDATES give an upper bound u, then
+    every one of the others whose triangle could be closer (centroid distance - rho <= u) is
+    tested. Proven where the farthest of them is beyond u + R, so that no piece outside the list
+    can hold a closer point; the rest need `_within`."""
+    k = min(NEIGHBOURS, len(search.owner))
+    c = min(FIRST_CANDIDATES, k)
+    r = np.arange(len(p))
+    dc, cand = search.tree.query(p, k=k, workers=WORKERS)
+    dc, cand = dc.reshape(len(p), k), cand.reshape(len(p), k)
+    face = search.owner[cand]
+    d = np.full((len(p), k), np.inf)
+    q = np.zeros((len(p), k, 3))
+    dc0, qc = search.exact(np.repeat(p, c, axis=0), face[:, :c].ravel())
+    d[:, :c], q[:, :c] = dc0.reshape(len(p), c), qc.reshape(len(p), c, 3)
+    bound = d[:, :c].min(axis=1)
+    i, j = np.nonzero(dc[:, c:] - search.rho[cand[:, c:]] <= bound[:, None])
+    j = j + c
+    if i.size:
+        d[i, j], q[i, j] = search.exact(p[i], face[i, j])
+    best = d.argmin(axis=1)
+    proven = d[r, best] <= dc[:, -1] - search.radius if k < len(search.owner) else np.ones(len(p), dtype=bool)
+    return d[r, best], q[r, best], face[r, best], proven
+
+
 def point_mesh_distance(points, V, F, return_closest: bool = False):
     """Exact Euclidean distance (k,) from every point (k, 3) to the triangle mesh V (n, 3), F (m, 3),
     in mesh units. With return_closest, also the closest points (k, 3) and their faces (k,)."""
@@ -235,7 +264,7 @@ def point_mesh_distance(points, V, F, return_closest: bool = False):
     f = np.empty(len(p), dtype=np.int64)
     for s in range(0, len(p), CHUNK):
         sl = slice(s, s + CHUNK)
-        d[sl], q[sl], f[sl], proven = _nearest_candidates(search, p[sl])
+        d[sl], q[sl], f[sl], proven = _fixed_candidates(search, p[sl])
         rest = np.flatnonzero(~proven) + s
         if rest.size:
             d2, q2, f2 = _within(search, p[rest], d[rest])
@@ -265,18 +294,25 @@ def sample_surface(V, F, count: int, seed: int = 0, return_faces: bool = False):
     return (points, face) if return_faces else points
 
 
-def directed_distances(Va, Fa, Vb, Fb, samples: int = 20000, seed: int = 0):
+def directed_distances(Va, Fa, Vb, Fb, samples: int = 20000, seed: int = 0, vertices_on_b: bool = False):
     """Exact distances from samples of mesh a to mesh b, in mesh units.
 
     The samples are a's n_a vertices, then `samples` area-uniform points of a (seeded). Returns
     d (n_a + samples,), the face of a each sample lies on (a vertex: one face using it; -1 for
-    unused vertices) and the face of b closest to it, both (n_a + samples,)."""
+    unused vertices) and the face of b closest to it, both (n_a + samples,). vertices_on_b: the
+    caller knows that a's vertices lie on b (each placed on one of b's triangles, as a remesh's
+    are): their distances are 0 and their faces of b -1, and only the area samples are searched."""
     Va = np.asarray(Va, dtype=np.float64)
     Fa = np.asarray(Fa, dtype=np.int64)
     pts, faces = sample_surface(Va, Fa, samples, seed, return_faces=True)
     vertex_face = np.full(len(Va), -1, dtype=np.int64)
     vertex_face[Fa.ravel()] = np.repeat(np.arange(len(Fa)), 3)
-    d, _, near = point_mesh_distance(np.concatenate([Va, pts]), Vb, Fb, return_closest=True)
+    if vertices_on_b:
+        d, _, near = point_mesh_distance(pts, Vb, Fb, return_closest=True)
+        d = np.concatenate([np.zeros(len(Va)), d])
+        near = np.concatenate([np.full(len(Va), -1, dtype=np.int64), near])
+    else:
+        d, _, near = point_mesh_distance(np.concatenate([Va, pts]), Vb, Fb, return_closest=True)
     return d, np.concatenate([vertex_face, faces]), near
 
 
