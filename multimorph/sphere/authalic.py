@@ -419,6 +419,30 @@ class _Chart:
         return out
 
 
+def _chart_safe_step(S, C, F, faces, rows, sa):
+    """`foldfree.largest_safe_step(S, C, F)` for a candidate C (n, 3) that differs from S only in
+    the rows (k,), whose faces (indices into F) are `faces`: only those can fold, so only they are
+    checked, and the other rows stay bit for bit. sa (m,) are the solid angles of S, updated on
+    `faces`. Returns (S, first zeros (m,) of the faces along the path, inf off `faces`, sa)."""
+    Fk = F[faces]
+    lk = foldfree.first_zero(foldfree.path_cubics(S, C, Fk))
+    limit = np.full(len(F), np.inf)
+    limit[faces] = lk
+    t = 1.0 if not np.isfinite(lk.min(initial=np.inf)) else foldfree.BACKOFF * float(lk.min())
+    X = S.copy()
+    while True:
+        X[rows] = _normalize((1.0 - t) * S[rows] + t * C[rows])
+        # the root is exact up to round-off; confirm on the normalized result
+        if t == 0.0 or not np.any(foldfree.orientation(X, Fk) <= 0.0):
+            break
+        t = 0.5 * t if t > 1e-12 else 0.0
+    if t == 0.0:
+        return S, limit, sa
+    sa = sa.copy()
+    sa[faces] = solid_angles(X, Fk)
+    return X, limit, sa
+
+
 def _relax(S, F, target, color, active, backtracks=6):
     """One Gauss-Seidel sweep over the active vertices, colour by colour: each moves by a Newton
     step on sum t (σ + 1/σ) over its faces, its neighbours fixed, kept where det stays positive
@@ -674,18 +698,20 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
                 if abs(c @ charts[0].p) < 0.99:
                     charts = [_Chart(S, F, c, REACH, order), _Chart(S, F, -c, REACH, order)]
         d_start = d
+        sa = solid_angles(S, F)
         for chart in charts:
             C = chart.step(S, F, target)
-            limit = foldfree.first_zero(foldfree.path_cubics(S, C, F))
-            S = foldfree.largest_safe_step(S, C, F, limits=limit)
-            ratio = np.abs(np.log(solid_angles(S, F) / target))
+            S, limit, sa = _chart_safe_step(S, C, F, chart.faces, chart.I, sa)
+            ratio = np.abs(np.log(sa / target))
             # relax where the step left faces far from their share or nearly folded some
             rough = (ratio > 1.0) | (limit < 2.0)
             if rough.any():
                 active = np.zeros(n, dtype=bool)
                 active[F[rough]] = True
                 S = _relax(S, F, target, color, active)
-            d = _distortion(S, F, target)
+                sa = solid_angles(S, F)
+                ratio = np.abs(np.log(sa / target))
+            d = float(np.mean(ratio))
             if d <= tol:
                 break
         if d > 0.97 * d_start and d > tol:
