@@ -451,7 +451,8 @@ def _relax(S, F, target, color, active, backtracks=6):
     fid = np.tile(np.arange(len(F)), 3)
     keep = active[Fc[:, 0]]
     Fc, fid = Fc[keep], fid[keep]
-    order = np.argsort(color[Fc[:, 0]], kind="stable")
+    # by colour, then by moving vertex: each vertex's faces are one run, summed by bincount
+    order = np.lexsort((Fc[:, 0], color[Fc[:, 0]]))
     Fc, fid = Fc[order], fid[order]
     bounds = np.searchsorted(color[Fc[:, 0]], np.arange(color.max() + 2))
     S = S.copy()
@@ -460,50 +461,59 @@ def _relax(S, F, target, color, active, backtracks=6):
         if lo == hi:
             continue
         fc, ff = Fc[lo:hi], fid[lo:hi]
-        verts, inv = np.unique(fc[:, 0], return_inverse=True)
+        start = np.flatnonzero(np.concatenate([[True], fc[1:, 0] != fc[:-1, 0]]))
+        verts = fc[start, 0]
         k = len(verts)
-        nrm = np.cross(S[fc[:, 1]], S[fc[:, 2]])  # det(x, b, c) = x . (b x c): linear in x
+        inv = np.repeat(np.arange(k), np.diff(np.append(start, len(fc))))
+        b, cc = S[fc[:, 1]], S[fc[:, 2]]
+        nrm = np.cross(b, cc)  # det(x, b, c) = x . (b x c): linear in x
         x = S[verts]
         xi = x[inv]
         # det in the edge form (quality.orientation): positive on every face of a fold-free map
-        d0 = np.einsum("ij,ij->i", xi, np.cross(S[fc[:, 1]] - xi, S[fc[:, 2]] - xi))
+        d0 = np.einsum("ij,ij->i", xi, np.cross(b - xi, cc - xi))
         tt = target[ff]
         sig = solid_angles(S, F[ff]) / tt
         e1, e2 = _frames(x)
         # σ of each face moves with det to first order: σ(δ) ≈ σ + g . δ in the tangent frame
-        g = np.stack([np.einsum("ij,ij->i", e1[inv], nrm), np.einsum("ij,ij->i", e2[inv], nrm)], axis=1)
-        g *= (sig / d0)[:, None]
-        grad = np.zeros((k, 2))
-        hess = np.zeros((k, 2, 2))
-        np.add.at(grad, inv, g * (tt * (1.0 - 1.0 / sig ** 2))[:, None])
-        np.add.at(hess, inv, (g[:, :, None] * g[:, None, :]) * (tt * 2.0 / sig ** 3)[:, None, None])
-        hess += np.eye(2)[None] * (1e-12 * np.trace(hess, axis1=1, axis2=2) + 1e-300)[:, None, None]
-        delta = -np.linalg.solve(hess, grad[:, :, None])[:, :, 0]
-        gd = np.einsum("ij,ij->i", g, delta[inv])
+        scale = sig / d0
+        g0 = np.einsum("ij,ij->i", e1[inv], nrm) * scale
+        g1 = np.einsum("ij,ij->i", e2[inv], nrm) * scale
+        wg = tt * (1.0 - 1.0 / sig ** 2)
+        wh = tt * 2.0 / sig ** 3
+        r0, r1 = np.bincount(inv, g0 * wg, k), np.bincount(inv, g1 * wg, k)
+        h00, h01, h11 = (np.bincount(inv, u * wh, k) for u in (g0 * g0, g0 * g1, g1 * g1))
+        reg = 1e-12 * (h00 + h11) + 1e-300
+        h00, h11 = h00 + reg, h11 + reg
+        det = h00 * h11 - h01 * h01
+        with np.errstate(divide="ignore", invalid="ignore"):
+            delta0 = -(h11 * r0 - h01 * r1) / det
+            delta1 = -(h00 * r1 - h01 * r0) / det
+        bad = ~(np.isfinite(delta0) & np.isfinite(delta1) & (det > 0))
+        delta0[bad] = delta1[bad] = 0.0
+        gd = g0 * delta0[inv] + g1 * delta1[inv]
         with np.errstate(divide="ignore", invalid="ignore"):
             reach = np.where(gd < 0, -sig / gd, np.inf)
-        alpha = np.ones(k)
-        np.minimum.at(alpha, inv, 0.5 * reach)
-        energy = np.zeros(k)
-        np.add.at(energy, inv, tt * (sig + 1.0 / sig))
-        step = delta[:, :1] * e1 + delta[:, 1:] * e2
-        todo = np.ones(k, dtype=bool)
+        alpha = np.minimum(1.0, np.minimum.reduceat(0.5 * reach, start))
+        energy = np.bincount(inv, tt * (sig + 1.0 / sig), k)
+        step = delta0[:, None] * e1 + delta1[:, None] * e2
+        todo = ~bad
         new = x.copy()
-        X = S.copy()
+        # no two corners of a face share a colour: writing the moving vertices into S changes
+        # one corner of each face looked at, and S elsewhere stays as it was
         for _ in range(backtracks):
-            cand = _normalize(x + alpha[:, None] * step)
-            X[verts] = cand
-            # det in the form quality.orientation uses, so that what is kept here passes its check
-            cx = cand[inv]
-            ok = np.einsum("ij,ij->i", cx, np.cross(S[fc[:, 1]] - cx, S[fc[:, 2]] - cx)) > 0.0
-            sn = solid_angles(X, F[ff]) / tt
-            e_new = np.zeros(k)
-            np.add.at(e_new, inv, np.where(ok, tt * (sn + 1.0 / np.where(ok, sn, 1.0)), np.inf))
-            good = todo & (e_new <= energy)
-            new[good] = cand[good]
-            todo &= ~good
             if not todo.any():
                 break
+            tv = np.flatnonzero(todo)
+            e = np.flatnonzero(todo[inv])
+            S[verts[tv]] = _normalize(x[tv] + alpha[tv, None] * step[tv])
+            # det in the form quality.orientation uses, so that what is kept here passes its check
+            cx = S[fc[e, 0]]
+            ok = np.einsum("ij,ij->i", cx, np.cross(b[e] - cx, cc[e] - cx)) > 0.0
+            sn = solid_angles(S, F[ff[e]]) / tt[e]
+            e_new = np.bincount(inv[e], np.where(ok, tt[e] * (sn + 1.0 / np.where(ok, sn, 1.0)), np.inf), k)
+            good = todo & (e_new <= energy)
+            new[good] = S[verts[good]]
+            todo &= ~good
             alpha[todo] *= 0.5
         S[verts] = new
     return S
