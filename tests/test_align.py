@@ -322,3 +322,31 @@ def test_a_shape_without_a_field_among_shapes_with_one_is_aligned_by_position(sp
     best = A @ Q.T @ align.kabsch(A @ Q.T, X, w).T
     assert np.average(_angles(X, A @ Q.T), weights=w) > 0.5
     assert np.average(_angles(X, Y), weights=w) < 1.5 * np.average(_angles(X, best), weights=w) + 0.02
+
+
+def test_parallel_map_matches_the_loop_and_passes_errors_back(monkeypatch):
+    from multimorph.correspond import parallel
+
+    monkeypatch.setattr(parallel, "WORKERS", 2)
+    data = np.random.default_rng(3).normal(size=(5, 100))
+    expect = [np.sort(x) for x in data]
+    got = parallel.parallel_map(lambda k: np.sort(data[k]), 5)
+    assert all(np.array_equal(a, b) for a, b in zip(got, expect))
+
+    def fail(k):
+        if k == 3:
+            raise MultimorphError("shape3: cannot")
+        return k
+
+    with pytest.raises(MultimorphError, match="shape3: cannot"):
+        parallel.parallel_map(fail, 5)
+
+
+def test_alignment_in_worker_processes_equals_the_sequential_one(spot, monkeypatch):
+    V, F, S = spot
+    Q = Rotation.random(random_state=8).as_matrix()
+    meshes, maps = [(V, F), (V, F)], [S, S @ Q.T]
+    one = align.align_for_remesh(meshes, maps)
+    monkeypatch.setattr(align, "PARALLEL_MIN_VERTICES", 0)
+    two = align.align_for_remesh(meshes, maps)
+    assert all(np.array_equal(a, b) for a, b in zip(one, two))

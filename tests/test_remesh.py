@@ -321,12 +321,14 @@ def test_refinement_splits_the_edges_long_on_the_surface():
 
 
 def test_distances_measured_in_worker_processes_equal_the_sequential_ones(shapes, monkeypatch):
+    from multimorph.correspond import parallel
+
     # the module, not the function that multimorph.correspond exports under its name
     rm = sys.modules["multimorph.correspond.remesh"]
     meshes, maps = shapes
-    monkeypatch.setattr(rm, "DISTANCE_WORKERS", 1)
+    monkeypatch.setattr(parallel, "WORKERS", 1)
     _, one = remesh(meshes, maps, grid="ico:3", samples=1000)
-    monkeypatch.setattr(rm, "DISTANCE_WORKERS", 2)
+    monkeypatch.setattr(parallel, "WORKERS", 2)
     monkeypatch.setattr(rm, "PARALLEL_MIN_POINTS", 0)
     events = []
     _, two = remesh(meshes, maps, grid="ico:3", samples=1000, progress=lambda *e: events.append(e))

@@ -49,6 +49,7 @@ from ..mesh.laplacian import adjacency
 from ..errors import MultimorphError
 from .grids import normalize
 from .locate import build_index, locate
+from .parallel import parallel_map
 
 MODES = ("none", "rigid", "auto")
 DEFAULT_MODE = "auto"
@@ -93,6 +94,7 @@ FIELD_CLIP = (-4.0, 8.0)
 # a field's area-weighted spread that makes it usable: area maps measured 0.001-0.08 (50k-vertex
 # samples, spot, bunny), conformal maps 0.27 (cube, 50k) to 3.5; a sphere's conformal map ~0
 FIELD_MIN_SPREAD = 0.2
+PARALLEL_MIN_VERTICES = 100_000  # vertices of all shapes together from which per-shape steps run on all cores
 SPHERE_TOLERANCE = 1e-3  # relative radial spread below which a shape is a round sphere
 FIELD_ROTATIONS = 4096
 FIELD_COARSE_LEVEL = 2  # icosphere levels of the coarse and fine search grids (162, 642 points)
@@ -878,15 +880,17 @@ def field_params(meshes, maps):
     it equally (it is turned consistently with the reference's placement); any other shape without a field is aligned to the reference by the shapes'
     positions (`_fallback_rotation`, slower). meshes: N pairs (V_i, F_i) (the shapes need not be
     aligned: the field is intrinsic); maps: N maps S_i."""
-    fields = [area_field(V, F, S) for (V, F), S in zip(meshes, maps)]
+    big = _parallel(meshes)
+    fields = parallel_map(lambda k: area_field(*meshes[k], maps[k]), len(meshes), big)
     usable = [_field_spread(w, f) >= FIELD_MIN_SPREAD for w, _, f in fields]
     if not any(usable):
         return None
     ref = usable.index(True)
     round_ = [not u and is_round(V, w) for (V, _), u, (w, _, _) in zip(meshes, usable, fields)]
     ref_field = (meshes[ref][1], fields[ref][1], fields[ref][2])
-    out = []
-    for k, ((V, F), S, (_, Sc, f)) in enumerate(zip(meshes, maps, fields)):
+
+    def params(k):
+        (V, F), S, (_, Sc, f) = meshes[k], maps[k], fields[k]
         if k == ref:
             target = Sc
         elif round_[k]:
@@ -902,8 +906,14 @@ def field_params(meshes, maps):
             target = normalize(Sc @ _fallback_rotation(meshes, ref, k, fields[ref][1], Sc).T)
         # the centring and the rotation as one Möbius map, fitted on a subset of the vertices
         pick = np.linspace(0, len(S) - 1, min(len(S), FIELD_FIT_POINTS)).astype(np.int64)
-        out.append(fit_mobius(S[pick], target[pick]))
-    return out
+        return fit_mobius(S[pick], target[pick])
+
+    return parallel_map(params, len(meshes), big)
+
+
+def _parallel(meshes) -> bool:
+    """Whether per-shape steps pay for worker processes (`parallel.parallel_map`)."""
+    return len(meshes) > 1 and sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
 
 
 def assisted_params(meshes, maps, conformal=None):
@@ -921,11 +931,13 @@ def assisted_params(meshes, maps, conformal=None):
     try:
         if conformal is None:
             conformal = [embed(V, F, method="conformal") for V, F in meshes]
-        conformal = [condition_map(stable_normalize(S), F) for (_, F), S in zip(meshes, conformal)]
+        big = _parallel(meshes)
+        given = conformal
+        conformal = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]), len(meshes), big)
         params = field_params(meshes, conformal)
         if params is None:
             return None
-        C = [transform_map(S, F, params=p) for (_, F), S, p in zip(meshes, conformal, params)]
+        C = parallel_map(lambda k: transform_map(conformal[k], meshes[k][1], params=params[k]), len(meshes), big)
     except MultimorphError:
         return None
     F0 = meshes[0][1]
@@ -1073,7 +1085,8 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None):
             field = assisted_params(meshes, maps, conformal)
     if field is not None:
         names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
-        out = [transform_map(S, F, params=p, name=n) for (_, F), S, p, n in zip(meshes, maps, field, names)]
+        out = parallel_map(lambda k: transform_map(maps[k], meshes[k][1], params=field[k], name=names[k]), len(maps),
+                           _parallel(meshes))
         if landmarks is not None:
             from .landmarks import align_to_landmarks
 

@@ -28,10 +28,7 @@ Hausdorff distance of every shape meets max_error.
 
 from __future__ import annotations
 
-import os
 import time
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
@@ -40,12 +37,11 @@ from ..mesh.distance import directed_distances, summarize_distances
 from .grids import check_shapes, normalize, parse_grid, unique_edges
 from .locate import build_index, locate
 from .morphset import MorphSet
+from .parallel import parallel_map
 
 DEFAULT_MAX_VERTICES = 100_000
 DEFAULT_SAMPLES = 20_000
-DISTANCE_WORKERS = None  # worker processes for the report's distances, one shape each; None: one per core
 PARALLEL_MIN_POINTS = 100_000  # input and grid vertices of all shapes together below which one process measures
-_MEASURE = None  # (shapes, P, GF, samples) inherited by the forked distance workers
 MAX_ROUNDS = 64
 # refine to this fraction of max_error, so that the sampled distances, which can exceed the
 # estimate a little, rarely need another round
@@ -200,25 +196,6 @@ def _measure_one(shape, P, GF, samples):
     return out, time.perf_counter() - t
 
 
-def _worker_init():
-    """Keep freed memory in the worker's heap (glibc): fresh memory maps for every large
-    temporary cost page faults, which made two workers barely faster than one. Only the short-lived
-    worker processes are changed."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD
-        libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
-    except (OSError, AttributeError):
-        pass
-
-
-def _measure_job(i):
-    shapes, P, GF, samples = _MEASURE
-    return _measure_one(shapes[i], P[i], GF, samples)
-
-
 def remesh(
     meshes,
     maps,
@@ -272,35 +249,14 @@ def remesh(
         say("locate", i + 1, N)
 
     def measure():
-        workers = min(N, DISTANCE_WORKERS or os.cpu_count() or 1)
-        parallel = workers > 1 and sum(len(V) + len(P[i]) for i, (V, _, _) in enumerate(shapes)) >= PARALLEL_MIN_POINTS
-        if parallel and "fork" in multiprocessing.get_all_start_methods():
-            # one shape per forked worker process, which inherits the data. Not threads: the
-            # searches' large temporaries are fresh memory maps, whose page faults serialize
-            # threads on the address space lock (8 shapes of 50k vertices to ico:6: 6.4 s on
-            # one core, 7.5 s on two threads)
-            global _MEASURE
-            _MEASURE = (shapes, P, GF, samples)
-            try:
-                pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                                           initializer=_worker_init)
-                with pool:
-                    futures = [pool.submit(_measure_job, i) for i in range(N)]
-                    for done, _ in enumerate(as_completed(futures)):
-                        say("distance", done + 1, N)
-                    results = [f.result() for f in futures]
-            finally:
-                _MEASURE = None
-            for i, (_, sec) in enumerate(results):
-                seconds[i]["distance"] += sec
-            return [r for r, _ in results]
-        out = []
-        for i in range(N):
-            r, sec = _measure_one(shapes[i], P[i], GF, samples)
+        # one shape per forked worker process (`parallel.parallel_map`; 8 shapes of 50k vertices
+        # to ico:6: 6.4 s on one core, 3.5 s on two)
+        parallel = sum(len(V) + len(P[i]) for i, (V, _, _) in enumerate(shapes)) >= PARALLEL_MIN_POINTS
+        results = parallel_map(lambda i: _measure_one(shapes[i], P[i], GF, samples), N, parallel,
+                               done=lambda count: say("distance", count, N))
+        for i, (_, sec) in enumerate(results):
             seconds[i]["distance"] += sec
-            out.append(r)
-            say("distance", i + 1, N)
-        return out
+        return [r for r, _ in results]
 
     rounds, met, estimate, measured = 0, None, None, None
     if max_error is not None:
