@@ -31,15 +31,7 @@ def dets(S, F):
 
 def excess_sum(S, F):
     """Sum of the spherical excesses of all faces by L'Huilier's theorem (unsigned)."""
-    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-
-    def arc(u, v):
-        return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
-
-    x, y, z = arc(b, c), arc(c, a), arc(a, b)
-    s = 0.5 * (x + y + z)
-    t = np.tan(s / 2) * np.tan((s - x) / 2) * np.tan((s - y) / 2) * np.tan((s - z) / 2)
-    return float((4.0 * np.arctan(np.sqrt(np.maximum(t, 0.0)))).sum())
+    return float(face_excess(S, F).sum())
 
 
 def assert_bijective(S, F, n):
