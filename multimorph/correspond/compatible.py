@@ -6,11 +6,7 @@ their faces (blend shapes, a saved morph set) skip it.
 
 from __future__ import annotations
 
-import contextlib
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +19,7 @@ from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh
 from .landmarks import read_landmarks
 from .morphset import MorphSet, load_morphset
+from .parallel import parallel_map
 
 CORRESPONDENCES = ("remesh", "merge")
 # below this many vertices in all, starting worker processes costs more than it saves
@@ -49,23 +46,11 @@ def _embed_job(job):
 def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, methods=None):
     """Sphere maps of N meshes, in parallel worker processes when that pays; methods: one method
     per mesh instead of `method` for all. Returns N pairs (S_i (n_i, 3), info dict)."""
-    workers = workers or min(len(meshes), os.cpu_count() or 1)
     methods = [method] * len(meshes) if methods is None else list(methods)
     jobs = [(V, F, m, name) for (V, F), name, m in zip(meshes, names, methods)]
-    parallel = workers > 1 and len(jobs) > 1 and sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
-    pool = None
-    if parallel:
-        # fork: the workers start at once, without importing the package again
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("fork" if "fork" in methods else None)
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
-    results = []
-    with pool or contextlib.nullcontext():
-        for result in (pool.map if pool else map)(_embed_job, jobs):
-            results.append(result)
-            if progress:
-                progress("embed", len(results), len(jobs))
-    return results
+    parallel = sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
+    done = (lambda count: progress("embed", count, len(jobs))) if progress else None
+    return parallel_map(lambda i: _embed_job(jobs[i]), len(jobs), parallel=parallel, done=done, workers=workers)
 
 
 def make_compatible(

@@ -31,11 +31,12 @@ def _run(i):
     return _JOB(i)
 
 
-def parallel_map(fn, n: int, parallel: bool = True, done=None) -> list:
+def parallel_map(fn, n: int, parallel: bool = True, done=None, workers: int | None = None) -> list:
     """[fn(0), ..., fn(n - 1)], in forked worker processes when parallel, n > 1, more than one core
-    and fork exist (else in this process). done: called as done(count) after each result."""
+    and fork exist (else in this process). done: called as done(count) after each result;
+    workers: at most this many processes (default WORKERS, else one per core)."""
     global _JOB
-    workers = min(n, WORKERS or os.cpu_count() or 1)
+    workers = min(n, workers or WORKERS or os.cpu_count() or 1)
     if not parallel or workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
         out = []
         for i in range(n):
