@@ -2,7 +2,8 @@
 
 Part 1: every mesh of shared/meshes/genus0, every sample shape (capsule, pin and hose also at
 aspect 10 and 30) and the 1:1:10 and 1:1:30 ellipsoids (a 20,480-face icosphere scaled, the
-cases on which the published fast spherical conformal map folds) x every method: vertices,
+cases on which the published fast spherical conformal map folds) and armadillo split 4:1 at its
+edge midpoints (58,342 vertices: a real scan at the size of the time goal) x every method: vertices,
 folds, coverage error, mean/max angle distortion, mean |log area ratio|, seconds, fallback.
 Part 2: time against size on a bumpy sphere (a geodesic icosphere of frequency f has 10 f² + 2
 vertices, so any size can be made) from 50k to 500k vertices, median of 3 runs at 50k, and the
