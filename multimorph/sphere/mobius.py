@@ -51,6 +51,22 @@ def centroid(S, weights) -> np.ndarray:
     return (w @ S) / w.sum()
 
 
+def centring_step(S, w, mu):
+    """The Newton step c (3,) that `boost(S, c)` takes towards a centred map, for S (n, 3), weights
+    w (n,) summing to 1 and their centroid mu = w @ S (3,); None where it is zero or not finite."""
+    # boost(S, c) ≈ S - 2 (I - x xᵀ) c for small c, so the centroid moves by -2 (I - M) c with
+    # M the second moment: a Newton step on the centroid, shortened where the map is far off
+    M = (S * w[:, None]).T @ S
+    try:
+        c = 0.5 * np.linalg.solve(np.eye(3) - M, mu)
+    except np.linalg.LinAlgError:
+        c = 0.5 * mu
+    nc = np.linalg.norm(c)
+    if not np.isfinite(nc) or nc == 0.0:
+        return None
+    return c * (0.5 / nc) if nc > 0.5 else c
+
+
 def center(S, weights, tol: float = 1e-12, max_iter: int = 100) -> tuple[np.ndarray, int]:
     """Möbius-normalize a sphere map: find the Möbius map after which the weighted centroid of the
     points is the origin (Baden, Crane and Kazhdan 2018, "Möbius registration"), and apply it.
@@ -65,17 +81,8 @@ def center(S, weights, tol: float = 1e-12, max_iter: int = 100) -> tuple[np.ndar
         mu = w @ S
         if np.linalg.norm(mu) < tol:
             return S, step
-        # boost(S, c) ≈ S - 2 (I - x xᵀ) c for small c, so the centroid moves by -2 (I - M) c with
-        # M the second moment: a Newton step on the centroid, shortened where the map is far off
-        M = (S * w[:, None]).T @ S
-        try:
-            c = 0.5 * np.linalg.solve(np.eye(3) - M, mu)
-        except np.linalg.LinAlgError:
-            c = 0.5 * mu
-        nc = np.linalg.norm(c)
-        if not np.isfinite(nc):
+        c = centring_step(S, w, mu)
+        if c is None:
             break
-        if nc > 0.5:
-            c *= 0.5 / nc
         S = boost(S, c)
     return S, max_iter

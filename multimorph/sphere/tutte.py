@@ -184,16 +184,9 @@ def centre_by_safe_steps(S, F, vertex_weights, tol: float = 1e-12, max_iter: int
         mu = w @ S
         if np.linalg.norm(mu) < tol:
             break
-        M = (S * w[:, None]).T @ S
-        try:
-            c = 0.5 * np.linalg.solve(np.eye(3) - M, mu)
-        except np.linalg.LinAlgError:
-            c = 0.5 * mu
-        nc = np.linalg.norm(c)
-        if not np.isfinite(nc) or nc == 0.0:
+        c = mobius.centring_step(S, w, mu)
+        if c is None:
             break
-        if nc > 0.5:
-            c *= 0.5 / nc
         T, k = _safe_or_repaired(mobius.boost(S, c), F, repair)
         if T is None:
             # the largest fraction of this step that is safe or can be repaired, by bisection
