@@ -204,6 +204,7 @@ def _cmd_serve(args):
 def _add_set_options(p, correspond=True):
     """INPUT... and the options that make raw meshes compatible."""
     from .correspond.align import DEFAULT_MODE, MODES
+    from .correspond.grids import DEFAULT_GRID
     from .sphere.embed import DEFAULT_METHOD, METHODS
 
     p.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -211,9 +212,9 @@ def _add_set_options(p, correspond=True):
     if correspond:
         p.add_argument("--correspond", choices=["remesh", "merge"], default="remesh",
                        help="how raw meshes are made compatible (default remesh)")
-    p.add_argument("--grid", default="ico:5",
+    p.add_argument("--grid", default=DEFAULT_GRID,
                    help="common sphere grid: ico:L, adaptive:K (K vertices refined where the shapes need them), uv:MxP, "
-                        "template:K (0-based input K) or a sphere mesh file (default ico:5)")
+                        f"template:K (0-based input K) or a sphere mesh file (default {DEFAULT_GRID})")
     p.add_argument("--max-error", type=float, default=None, metavar="E",
                    help="refine the grid until every shape is within E of the bounding-box diagonal")
     p.add_argument("--max-vertices", type=int, default=None, metavar="N", help="stop refining at N vertices")

@@ -17,6 +17,7 @@ from ..mesh.io import read
 from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh
+from .grids import DEFAULT_GRID
 from .landmarks import read_landmarks
 from .morphset import MorphSet, load_morphset
 from .parallel import parallel_map
@@ -57,7 +58,7 @@ def make_compatible(
     meshes,
     names,
     correspond="remesh",
-    grid="ico:5",
+    grid=DEFAULT_GRID,
     max_error=None,
     max_vertices=None,
     align=DEFAULT_MODE,

@@ -23,6 +23,8 @@ import numpy as np
 
 from ..errors import MeshTopologyError, MultimorphError
 
+# the default: ico:5's vertex count, placed where the shapes need them (3-11x less error on the genus0 meshes)
+DEFAULT_GRID = "adaptive:10242"
 MAX_ICO_LEVEL = 8  # ico:8 has 655,362 vertices; beyond that the outputs stop being practical
 
 

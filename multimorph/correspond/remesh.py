@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import MultimorphError
 from ..mesh.distance import directed_distances, summarize_distances
-from .grids import check_shapes, normalize, parse_grid, unique_edges
+from .grids import DEFAULT_GRID, check_shapes, normalize, parse_grid, unique_edges
 from .locate import build_index, locate
 from .morphset import MorphSet
 from .parallel import parallel_map
@@ -199,7 +199,7 @@ def _measure_one(shape, P, GF, samples):
 def remesh(
     meshes,
     maps,
-    grid="ico:5",
+    grid=DEFAULT_GRID,
     max_error=None,
     max_vertices: int = DEFAULT_MAX_VERTICES,
     names=None,

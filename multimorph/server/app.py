@@ -24,6 +24,7 @@ from urllib.parse import parse_qs, unquote, urlsplit
 
 import numpy as np
 
+from ..correspond.grids import DEFAULT_GRID
 from ..errors import MultimorphError
 from ..mesh.formats import FORMATS
 from ..samples import SHAPES
@@ -441,7 +442,7 @@ class Handler(BaseHTTPRequestHandler):
         corr = body.get("correspondence", "remesh")
         if corr not in CORRESPONDENCES:
             raise MultimorphError(f"correspondence '{str(corr)[:40]}': use one of {', '.join(CORRESPONDENCES)}")
-        grid = body.get("grid") or "ico:5"
+        grid = body.get("grid") or DEFAULT_GRID
         # the library also takes a sphere mesh file as grid; a client's text must not name server files
         if not isinstance(grid, str) or not re.fullmatch(r"(ico|adaptive|uv|template):[0-9xX]+", grid.strip()):
             raise MultimorphError(f"grid '{str(grid)[:40]}': give ico:L, adaptive:K, uv:MxP or template:K "
