@@ -626,6 +626,40 @@ def test_merge_through_the_server(client):
     assert all(r["error"] < 1e-9 for r in comp["rows"])
 
 
+def test_correspondence_in_worker_processes_forked_from_the_job_thread(client, monkeypatch):
+    """Large inputs embed (and align and measure) in forked worker processes; the server forks them
+    from its job thread. Forced here on small samples: the set equals the one made in-process."""
+    import importlib
+
+    from multimorph.correspond import align, compatible, parallel
+    from multimorph.correspond.compatible import make_compatible
+
+    remesh = importlib.import_module("multimorph.correspond.remesh")  # the package exports the function
+
+    for n in SAMPLES:
+        client.sample(n)
+    for module in (compatible, align):
+        monkeypatch.setattr(module, "PARALLEL_MIN_VERTICES", 0)
+    monkeypatch.setattr(remesh, "PARALLEL_MIN_POINTS", 0)
+    monkeypatch.setattr(parallel, "WORKERS", 2)
+    forks = []
+    real = parallel.parallel_map
+    for module in (compatible, align, remesh):
+        monkeypatch.setattr(module, "parallel_map",
+                            lambda *a, **k: forks.append(threading.current_thread()) or real(*a, **k))
+    status, _ = client.json("POST", "/api/correspond", CORRESPOND)
+    assert status == 202
+    job, _ = client.wait_job()
+    assert job["state"] == "done", job
+    assert forks and all(t is not threading.main_thread() for t in forks)
+    served = load_morphset(client.server.session.dir / "compatible")
+    meshes = [multimorph.samples.make(n, RES) for n in SAMPLES]
+    settings = {k: v for k, v in CORRESPOND.items() if k != "correspondence" and v is not None}
+    local, _ = make_compatible(meshes, list(SAMPLES), workers=1, **settings)
+    np.testing.assert_array_equal(served.F, local.F)
+    np.testing.assert_allclose(served.P, local.P, rtol=0, atol=1e-12)
+
+
 # --------------------------------------------------------------------------- project files
 
 
