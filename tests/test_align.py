@@ -219,6 +219,31 @@ def test_rotating_a_map_below_the_float_spacing_stays_fold_free():
     assert np.linalg.norm(out[~far] - naive[~far], axis=1).max() < 0.6
 
 
+def test_condition_map_search_finds_the_ring_count_of_the_one_ring_steps(monkeypatch):
+    """Large regions double and bisect back instead of growing one ring per sparse solve; on a
+    rotated squeezed cap (good from the fourth ring) both find the same fit."""
+    import scipy.sparse.linalg as sla
+
+    X, F = squeezed_icosphere(level=5)
+    Y = align.stable_normalize(X @ Rotation.from_rotvec([0.7, -1.1, 0.4]).as_matrix().T)
+    assert (det3(Y, F) <= 0).any()
+    splu, solved = sla.splu, []
+    monkeypatch.setattr(sla, "splu", lambda K: solved.append(K.shape[0]) or splu(K))
+    monkeypatch.setattr(align, "CONDITION_STEP_VERTICES", 10**9)
+    step = align.condition_map(Y, F)
+    steps = list(solved)
+    solved.clear()
+    monkeypatch.setattr(align, "CONDITION_STEP_VERTICES", 0)
+    search = align.condition_map(Y, F)
+    assert np.array_equal(step, search)
+    assert_fold_free(search, F)
+    assert align.orientation(search, F).min() >= align.MIN_DET
+    # one ring per solve until good; the search overshoots the final region and bisects back
+    assert len(steps) > 2 and all(a < b for a, b in zip(steps, steps[1:]))
+    assert solved[0] == steps[0] and max(solved) > steps[-1] and solved[-1] == steps[-1]
+    assert int((search != Y).any(axis=1).sum()) <= steps[-1]
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0),
        st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5))  # fmt: skip

@@ -81,6 +81,8 @@ BOOST_STEPS = 8
 # clusters of such faces, finer than the float spacing off the pole they sit at, which any rotation
 # would fold; they are re-embedded first (moving only vertices of degenerate maps)
 MIN_DET = 1e-13
+# regions (vertices) up to which `condition_map` grows one ring per fit; larger ones double in size
+CONDITION_STEP_VERTICES = 2000
 ICP_TOLERANCE = 1e-6  # relative change of the RMS pair distance that ends ICP
 WORKERS = 1  # KD-tree query threads: more only cost on a busy machine with these query sizes
 COARSE_TABLE = 4000  # samples of the table that the coarse rotation search reads
@@ -465,7 +467,15 @@ def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.n
     them. Such faces, and rings around them until the result is good, are re-embedded as a Tutte
     embedding (uniform weights) inside their fixed rim; vertices flagged in pinned (n,) bool stay.
     The moved region is tiny on the sphere. Returns S unchanged if nothing needs it, or if the
-    region would exceed max_fraction of the vertices."""
+    region would exceed max_fraction of the vertices; if no region within it is good, the
+    fold-free fit with the largest smallest determinant that was tried.
+
+    Rings are added one at a time while the region is small (the fits are cheap, and the best
+    of them is kept if none is good). Beyond CONDITION_STEP_VERTICES the ring count is searched:
+    each fit is a sparse solve, and a limb tip can hold a quarter of the vertices, so one ring at
+    a time cost 20 solves of that size (1.9 s on a 50k glass). There the counts are tried with the
+    region doubling in size each time (the last try at the largest region allowed), then the
+    smallest good count is bisected for, so the solves cost a few times the one at the final size."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as sla
 
@@ -478,24 +488,65 @@ def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.n
     A = adjacency(F, n)
     deg = np.asarray(A.sum(axis=1)).ravel()
     keep = np.zeros(n, dtype=bool) if pinned is None else np.asarray(pinned, dtype=bool)
-    region = np.zeros(n, dtype=bool)
-    region[F[small]] = True
-    best, best_det = S, float(orientation(S, F).min())
+    # ring[v]: the ring count from which v belongs to the region; sizes[r - 1]: region size at r
+    seed = np.zeros(n, dtype=bool)
+    seed[F[small]] = True
+    ring = np.where(seed, 0, np.iinfo(np.int64).max)
+    region, sizes = seed, []
     while True:
-        region = region | (A @ region > 0)
-        if region.sum() > max_fraction * n:
-            return best
-        free = np.flatnonzero(region & ~keep)
-        fixed = np.flatnonzero(~(region & ~keep))
-        K = (sp.diags(deg[free]) - A[free][:, free]).tocsc()
-        X = sla.splu(K).solve(np.ascontiguousarray(A[free][:, fixed] @ S[fixed]))
+        grown = region | (A @ region > 0)
+        if grown.sum() > max_fraction * n:
+            break
+        ring[grown & ~region] = len(sizes) + 1
+        sizes.append(int(grown.sum()))
+        if np.array_equal(grown, region):
+            break  # the whole component: more rings change nothing
+        region = grown
+    top = len(sizes)
+    if top == 0:
+        return S
+    fits = {}
+
+    def fit(r):
+        free = np.flatnonzero((ring <= r) & ~keep)
+        fixed = np.flatnonzero(~((ring <= r) & ~keep))
         T = S.copy()
-        T[free] = stable_normalize(X)
-        d = orientation(T, F)
-        if d.min() >= min_det and not _folds(T, F).any():
-            return T
-        if d.min() > best_det and not _folds(T, F).any():
-            best, best_det = T, float(d.min())
+        if len(free):
+            K = (sp.diags(deg[free]) - A[free][:, free]).tocsc()
+            T[free] = stable_normalize(sla.splu(K).solve(np.ascontiguousarray(A[free][:, fixed] @ S[fixed])))
+        d = float(orientation(T, F).min())
+        fold_free = not _folds(T, F).any()
+        fits[r] = (T, d, fold_free)
+        return d >= min_det and fold_free
+
+    good, bad = None, 0
+    r = 1
+    while True:
+        if fit(r):
+            good = r
+            break
+        bad = r
+        if r == top:
+            break
+        if sizes[r - 1] < CONDITION_STEP_VERTICES:
+            r += 1
+        else:
+            # the next count at which the region has at most doubled (at least one ring more)
+            r = min(top, max(r + 1, int(np.searchsorted(sizes, 2 * sizes[r - 1], side="right"))))
+    if good is not None:
+        while good - bad > 1:
+            mid = (good + bad) // 2
+            if fit(mid):
+                good = mid
+            else:
+                bad = mid
+        return fits[good][0]
+    best, best_det = S, float(orientation(S, F).min())
+    for r in sorted(fits):
+        T, d, fold_free = fits[r]
+        if d > best_det and fold_free:
+            best, best_det = T, d
+    return best
 
 
 def transform_map(S, F, R=None, params=None, name="map") -> np.ndarray:
