@@ -39,6 +39,7 @@ from pathlib import Path
 from xml.etree.ElementTree import ParseError
 
 from ..errors import MultimorphError
+from ..mesh.io import read_limited
 from .keyframes import INTERPOLATIONS, Keyframes
 
 ROOT = "multimorph-animation"
@@ -53,16 +54,7 @@ def _fail(path, message):
 
 
 def _read_bytes(path: Path) -> bytes:
-    try:
-        size = path.stat().st_size
-        if size > MAX_BYTES:
-            _fail(path, f"the file has {size} bytes, more than the {MAX_BYTES} a keyframe file may have")
-        with open(path, "rb") as f:
-            data = f.read(MAX_BYTES + 1)  # the file may grow between stat and read
-    except OSError as exc:
-        _fail(path, f"cannot be read ({exc.strerror or exc})")
-    if len(data) > MAX_BYTES:
-        _fail(path, f"the file has more than the {MAX_BYTES} bytes a keyframe file may have")
+    data = read_limited(path, MAX_BYTES, "keyframe file")
     if not data.strip():
         _fail(path, "the file is empty")
     return data

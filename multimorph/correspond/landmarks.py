@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MultimorphError
+from ..mesh.io import read_limited
 from .grids import normalize
 
 MAX_BYTES = 16 * 1024 * 1024
@@ -118,15 +119,7 @@ def read_landmarks(path, names, vertex_counts) -> list[np.ndarray]:
     Raises MultimorphError naming the file and what is wrong."""
     path = Path(path)
     names = [str(x) for x in names]
-    try:
-        size = path.stat().st_size
-        if size > MAX_BYTES:
-            _fail(path, f"the landmark file has {size} bytes, more than the {MAX_BYTES} allowed")
-        data = path.read_bytes()
-    except OSError as exc:
-        _fail(path, f"cannot be read ({exc.strerror or exc})")
-    if len(data) > MAX_BYTES:
-        _fail(path, f"the landmark file has more than the {MAX_BYTES} bytes allowed")
+    data = read_limited(path, MAX_BYTES, "landmark file")
     if not data.strip():
         _fail(path, "the landmark file is empty; it must hold JSON like {\"landmarks\": [[...], [...]]}")
     try:

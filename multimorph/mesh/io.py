@@ -1,4 +1,5 @@
-"""Reading and writing meshes by file extension; every format lives in `formats/`."""
+"""Reading and writing meshes by file extension (every format lives in `formats/`), atomic writes,
+and the size-limited read of the small non-mesh inputs (keyframes, landmarks)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,26 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshFormatError
+from ..errors import MeshFormatError, MultimorphError
 from .formats import FORMATS
+
+
+def read_limited(path, max_bytes: int, what: str = "file") -> bytes:
+    """The bytes of a small input file, refused with a one-line MultimorphError naming path when it
+    cannot be read or holds more than max_bytes (checked before reading and after: the file may
+    grow in between). what names the file in the messages ("keyframe file")."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise MultimorphError(f"{path}: the {what} has {size} bytes, more than the {max_bytes} allowed")
+        with open(path, "rb") as f:
+            data = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise MultimorphError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if len(data) > max_bytes:
+        raise MultimorphError(f"{path}: the {what} has more than the {max_bytes} bytes allowed")
+    return data
 
 
 def _format_for(path: Path):
