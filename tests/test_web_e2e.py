@@ -170,6 +170,17 @@ def key_rows(page: Page) -> list[str]:
     return page.locator("#key-table tbody tr").all_inner_texts()
 
 
+def download(page: Page, button: str, path: Path, suggested: str | None = None) -> Path:
+    """Click the button `button`, check the download's suggested file name (if given), save it at
+    path and return path."""
+    with page.expect_download() as d:
+        page.get_by_role("button", name=button).click()
+    if suggested is not None:
+        assert d.value.suggested_filename == suggested
+    d.value.save_as(path)
+    return path
+
+
 def clear_keys(page: Page):
     rows = page.locator("#key-table tbody tr")
     if rows.count():
@@ -534,11 +545,7 @@ def test_keys_xml_save_and_load(three_shapes, page, tmp_path):
     add_key(page, 2, 0.5)
     add_key(page, 0, 2)
     page.get_by_label("interpolation").select_option("smooth")
-    with page.expect_download() as d:
-        page.get_by_role("button", name="save keys XML").click()
-    saved = tmp_path / "saved.xml"
-    d.value.save_as(saved)
-    assert d.value.suggested_filename == "keys.xml"
+    saved = download(page, "save keys XML", tmp_path / "saved.xml", "keys.xml")
     keys = load_keyframes(saved, objects=3)
     assert keys.interpolation == "smooth"
     assert keys.times.tolist() == [0, 0.5, 2]
@@ -565,12 +572,7 @@ def test_export_glb_and_record_video(three_shapes, page, tmp_path):
     clear_keys(page)
     add_key(page, 0, 0)
     add_key(page, 1, 0.5)
-    with page.expect_download() as d:
-        page.get_by_role("button", name="export GLB").click()
-    assert d.value.suggested_filename == "multimorph.glb"
-    path = tmp_path / "out.glb"
-    d.value.save_as(path)
-    data = path.read_bytes()
+    data = download(page, "export GLB", tmp_path / "out.glb", "multimorph.glb").read_bytes()
     assert data[:4] == b"glTF"
     length = struct.unpack("<I", data[12:16])[0]
     doc = json.loads(data[20:20 + length])
@@ -592,12 +594,7 @@ def test_export_glb_and_record_video(three_shapes, page, tmp_path):
 def test_save_png_is_the_canvas(three_shapes, page, tmp_path):
     goto_blend(page)
     click_polygon(page, 0.1, 0.1)
-    with page.expect_download() as d:
-        page.get_by_role("button", name="save PNG").click()
-    assert d.value.suggested_filename == "blend.png"
-    path = tmp_path / "blend.png"
-    d.value.save_as(path)
-    data = path.read_bytes()
+    data = download(page, "save PNG", tmp_path / "blend.png", "blend.png").read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
     width, height = struct.unpack(">II", data[16:24])
     assert [width, height] == page.evaluate("[document.getElementById('view').width, document.getElementById('view').height]")
@@ -612,11 +609,7 @@ def test_save_mesh(three_shapes, page, tmp_path, fmt):
     set_method(page, "relative")
     click_polygon(page, 0.0, 0.0)
     page.get_by_label("mesh format").select_option(fmt)
-    with page.expect_download() as d:
-        page.get_by_role("button", name="save mesh").click()
-    assert d.value.suggested_filename == f"blend.{fmt}"
-    path = tmp_path / f"blend.{fmt}"
-    d.value.save_as(path)
+    path = download(page, "save mesh", tmp_path / f"blend.{fmt}", f"blend.{fmt}")
     V, F = multimorph.read(path)
     ms = multimorph.load_morphset(three_shapes.data_dir / "compatible")
     assert len(F) == len(ms.F)
@@ -767,10 +760,7 @@ def test_tetrahedron_with_four_shapes(three_shapes, page):
 
 def test_project_export_and_import(three_shapes, page, tmp_path):
     page.get_by_role("button", name="1 · Objects").click()
-    with page.expect_download() as d:
-        page.get_by_role("button", name="export project").click()
-    path = tmp_path / "project.json"
-    d.value.save_as(path)
+    path = download(page, "export project", tmp_path / "project.json")
     project = json.loads(path.read_text())
     names = [s["name"] for s in project["shapes"]]
     assert names == SAMPLES + ["cone"] and project["ui"]["mode"] == "tetra"
