@@ -5,6 +5,8 @@ import json
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
+from test_align import moved
 from test_overlay import brute_crossings, hull_sphere, min_angle_deg, rotation, star
 
 from conftest import MESHES
@@ -67,16 +69,24 @@ def test_pairs_and_incremental_give_the_same_supermesh(four):
     np.testing.assert_allclose(pairs.P, incremental.P[:, idx], rtol=0, atol=1e-14)
 
 
+def assert_reproduces(P, F_out, V, F, seed, atol=0.0):
+    """Output P (n, 3), F_out is the surface V, F: Hausdorff within 1e-9 of the diagonal, every
+    input vertex a supermesh vertex (at its own position, to atol times the diagonal), a usable
+    outward mesh. Returns the output's mesh report."""
+    diag = np.linalg.norm(V.max(axis=0) - V.min(axis=0))
+    h, _ = hausdorff(P, F_out, V, F, samples=500, seed=seed)
+    assert h <= 1e-9 * diag
+    d, _ = cKDTree(P).query(V)
+    assert d.max() <= atol * diag
+    info = inspect(P, F_out)
+    assert info["usable"] and info["outward"]
+    return info
+
+
 def test_outputs_exact_and_every_vertex_present(four):
     meshes, _, sm, _ = four
     for k, (V, F) in enumerate(meshes):
-        diag = np.linalg.norm(V.max(axis=0) - V.min(axis=0))
-        h, _ = hausdorff(sm.P[k], sm.F, V, F, samples=500, seed=3)
-        assert h <= 1e-9 * diag
-        rows = {tuple(r) for r in sm.P[k].tolist()}
-        assert all(tuple(v) in rows for v in V.tolist())
-        info = inspect(sm.P[k], sm.F)
-        assert info["usable"] and info["outward"] and info["zero_area_faces"] == 0
+        assert assert_reproduces(sm.P[k], sm.F, V, F, seed=3)["zero_area_faces"] == 0
 
 
 def test_every_crossing_of_every_pair_is_there(four):
@@ -171,13 +181,51 @@ def test_real_meshes_through_the_embedding(real):
     assert report["exact_retries"] == 0
     assert report["vertices"] > sum(len(V) for V, _ in meshes)
     for k, (V, F) in enumerate(meshes):
-        diag = np.linalg.norm(V.max(axis=0) - V.min(axis=0))
-        h, _ = hausdorff(ms.P[k], ms.F, V, F, samples=500, seed=9)
-        assert h <= 1e-9 * diag and report["shapes"][k]["hausdorff"] is None
-        rows = {tuple(r) for r in ms.P[k].tolist()}
-        assert all(tuple(v) in rows for v in V.tolist())
-        info = inspect(ms.P[k], ms.F)
-        assert info["usable"] and info["outward"]
+        assert_reproduces(ms.P[k], ms.F, V, F, seed=9)
+        assert report["shapes"][k]["hausdorff"] is None
+
+
+@pytest.fixture(scope="module")
+def turned_g():
+    """A letter G (no symmetry: the motion is unique) and a copy with shuffled vertices and faces,
+    turned and shifted in space (test_align.moved), merged through make_compatible."""
+    from multimorph.correspond.compatible import make_compatible
+    from multimorph.samples import make
+
+    V, F = make("letter_g", 24)
+    W, G, perm, (R, _) = moved(V, F, 3)
+    return (V, F), (W, G, perm, R), lambda align: make_compatible([(V, F), (W, G)], ["g", "turned"],
+                                                                  correspond="merge", align=align, workers=1)
+
+
+def test_merge_moves_every_shape_into_the_first_frame(turned_g):
+    """As for remesh: each output is its input moved by the reported motion, reproduced exactly
+    (the report's distances are to the moved input), and the turned copy lands on the G."""
+    (V, F), (W, G, perm, R), run = turned_g
+    ms, report = run("auto")
+    assert [m["name"] for m in report["motions"]] == ["g", "turned"]
+    assert report["motions"][0] == {"name": "g", "rotation": np.eye(3).tolist(), "translation": [0.0, 0.0, 0.0]}
+    motions = [(np.array(m["rotation"]), np.array(m["translation"])) for m in report["motions"]]
+    for k, ((X, Fx), (Rk, tk)) in enumerate(zip([(V, F), (W, G)], motions)):
+        assert_reproduces(ms.P[k], ms.F, X @ Rk.T + tk, Fx, seed=4, atol=1e-12)
+        entry = report["shapes"][k]
+        assert entry["hausdorff"] <= 1e-9 and entry["all_vertices_present"]
+    diag = np.linalg.norm(V.max(axis=0) - V.min(axis=0))
+    Rk, tk = motions[1]
+    assert np.allclose(Rk @ R, np.eye(3), atol=0.05)
+    back = (W @ Rk.T + tk)[perm]  # vertex v of the G and its copy
+    assert np.linalg.norm(back - V, axis=1).mean() < 0.03 * diag
+    assert np.linalg.norm(W[perm] - V, axis=1).mean() > 0.3 * diag  # where the copy was
+    # the blend's halfway shape is the G, not an average of two placements
+    assert np.linalg.norm(ms.P.mean(axis=0).mean(axis=0) - V.mean(axis=0)) < 0.01 * diag
+
+
+def test_merge_without_alignment_keeps_the_input_placement(turned_g):
+    (V, F), (W, G, _, _), run = turned_g
+    ms, report = run("none")
+    assert [(m["rotation"], m["translation"]) for m in report["motions"]] == [(np.eye(3).tolist(), [0.0] * 3)] * 2
+    for k, (X, Fx) in enumerate([(V, F), (W, G)]):
+        assert_reproduces(ms.P[k], ms.F, X, Fx, seed=6)
 
 
 def test_bad_input_is_refused():

@@ -71,9 +71,11 @@ def make_compatible(
     """Make N closed genus-0 meshes compatible. meshes: N pairs (V_i, F_i); landmarks: None or N
     index arrays of equal length. correspond "remesh" samples the aligned maps on one sphere grid
     (grid, max_error, max_vertices); "merge" overlays them into an exact supermesh (strategy).
-    For remesh every shape is moved rigidly into the first's frame as the aligned maps pair them
-    (the motions are in the report; identities with align "none", where the input placement fits
-    as well, where the motion is small, and for merge, which keeps the inputs exactly).
+    Every shape, for remesh and merge alike, is first moved rigidly into the first's frame as the
+    aligned maps pair them (the motions (R, t), v -> R v + t, are in the report; identities with
+    align "none", where the input placement fits as well, and where the motion is small). Merge
+    reproduces each moved input exactly, and the report's distances (remesh and merge) are to the
+    moved inputs.
     Returns (MorphSet, report dict with per-shape figures and the seconds of every stage)."""
     if correspond not in CORRESPONDENCES:
         raise MultimorphError(f"unknown correspondence '{correspond}'; use one of {', '.join(CORRESPONDENCES)}")
@@ -96,12 +98,9 @@ def make_compatible(
     start = time.perf_counter()
     maps, motions = align_for_remesh(meshes, maps, mode=align, landmarks=landmarks, names=names,
                                      return_motions=True, conformal=conformal)
-    if correspond == "remesh":
-        # every shape into the first's frame, as the maps pair them: a blend averages positions.
-        # (merge keeps every input exactly where it is, by its contract)
-        meshes = [(V @ R.T + t, F) for (V, F), (R, t) in zip(meshes, motions)]
-    else:
-        motions = [(np.eye(3), np.zeros(3)) for _ in meshes]
+    # every shape into the first's frame, as the maps pair them, for remesh and merge alike: a
+    # blend averages positions. Merge stays exact: a moved input is the same surface.
+    meshes = [(V @ R.T + t, F) for (V, F), (R, t) in zip(meshes, motions)]
     seconds["align"] = time.perf_counter() - start
 
     start = time.perf_counter()
