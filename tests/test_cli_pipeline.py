@@ -122,17 +122,19 @@ def test_embedding_in_worker_processes_gives_the_serial_maps(monkeypatch):
         np.testing.assert_array_equal(S1, S2)
 
 
-def test_merge_command_keeps_every_input_exactly(tmp_path, capsys):
+def test_merge_command_keeps_every_moved_input_exactly(tmp_path, capsys):
     shapes = tmp_path / "shapes"
     assert _run(capsys, "samples", "-o", shapes, "--resolution", "10")[0] == 0
     inputs = [shapes / "cube.obj", shapes / "cone.obj"]
     code, stdout, _ = _run(capsys, "merge", *inputs, "-o", tmp_path / "set", "--format", "ply")
     assert code == 0 and "2 shapes" in stdout
     ms = multimorph.load_morphset(tmp_path / "set")
-    for P, path in zip(ms.P, inputs):
+    motions = json.loads((tmp_path / "set" / "report.json").read_text())["motions"]
+    for P, path, motion in zip(ms.P, inputs, motions):
         V, F = multimorph.read(path)
-        # every input vertex is a vertex of the supermesh, at its own position
+        # every input vertex, moved into the first shape's frame, is a vertex of the supermesh
+        V = V @ np.array(motion["rotation"]).T + np.array(motion["translation"])
         d = np.linalg.norm(P[None, :, :] - V[:, None, :], axis=2).min(axis=1)
-        assert d.max() == 0.0
+        assert d.max() <= 1e-12 * np.linalg.norm(np.ptp(V, axis=0))
         r = multimorph.inspect(P, ms.F)
         assert r["usable"] and r["outward"]

@@ -27,7 +27,7 @@ Without usable fields (a sphere among the shapes), two stages, both on plain arr
 
 The shapes are not moved by the alignment, but `rigid_motion` gives the rigid motion into the
 first shape's frame that the aligned maps imply (identity where the input placement fits as
-well), which `compatible.make_compatible` applies before remeshing, so that blends average
+well), which `compatible.make_compatible` applies before remeshing or merging, so that blends average
 corresponding points that are near each other in space.
 
 Only rotations and orientation-preserving Möbius maps are applied, so a fold-free map stays
