@@ -5,8 +5,9 @@ The ten Sumner lion poses share connectivity, so the true correspondence is know
 g lands at P_0[g] on pose 0, inside triangle f at barycentric b; the same f and b on pose k are
 where it should land there. Pose k is first made unrelated: its vertices and faces are shuffled
 and it is moved by a random rotation and translation, so nothing but its shape is shared. Each
-pose is embedded alone (multimorph.sphere.embed.embed, default method), the maps are aligned
-(align_for_remesh, --align auto), remeshed at ico:5, and the distance |P_k[g] - truth| is
+pose is embedded alone (multimorph.sphere.embed.embed, default method; conformally too, as
+make_compatible does for maps of another method), the maps are aligned (align_for_remesh,
+--align auto), remeshed at ico:5, and the distance |P_k[g] - truth| is
 reported relative to pose k's bounding-box diagonal (in its original position): mean and 95th
 percentile over the grid vertices, without landmarks and with 8 landmarks (farthest-point
 samples of pose 0, the same vertices on pose k). Goals (issue 4): mean <= 6 % without landmarks,
@@ -99,6 +100,9 @@ def main():
     V0, F0 = read(FOLDER / f"{args.reference}.obj")
     t = time.perf_counter()
     S0, info0 = embed(V0, F0, method=args.method, return_info=True)
+    # as make_compatible does: maps of another method are aligned through the conformal maps
+    assist = args.method != "conformal"
+    C0 = embed(V0, F0, method="conformal") if assist else None
     t_embed0 = time.perf_counter() - t
     marks0 = farthest_points(V0, LANDMARKS, start=int(np.argmax(np.linalg.norm(V0 - V0.mean(0), axis=1))))
     print(f"correspondence on Sumner's lion poses: {args.reference} vs lion-0k, shuffled and moved, "
@@ -118,11 +122,12 @@ def main():
         Vm, Fm, perm, motion = unrelated(Vk, Fk, seed=100 + k)
         t = time.perf_counter()
         Sk, info = embed(Vm, Fm, method=args.method, return_info=True)
+        conformal = [C0, embed(Vm, Fm, method="conformal")] if assist else None
         t_embed = time.perf_counter() - t
         method = info["method"] + (f" > {info['fallback']}" if info.get("fallback") else "")
         meshes = [(V0, F0), (Vm, Fm)]
         t = time.perf_counter()
-        maps = align_for_remesh(meshes, [S0, Sk], DEFAULT_MODE)
+        maps = align_for_remesh(meshes, [S0, Sk], DEFAULT_MODE, conformal=conformal)
         t_align = time.perf_counter() - t
         t = time.perf_counter()
         marked = align_to_landmarks([F0, Fm], maps, [marks0, perm[marks0]])

@@ -375,3 +375,37 @@ def test_alignment_in_worker_processes_equals_the_sequential_one(spot, monkeypat
     monkeypatch.setattr(align, "PARALLEL_MIN_VERTICES", 0)
     two = align.align_for_remesh(meshes, maps)
     assert all(np.array_equal(a, b) for a, b in zip(one, two))
+
+
+def test_area_maps_with_conformal_maps_given_are_aligned_through_them(spot, monkeypatch):
+    """Given the shapes' conformal maps, area maps are aligned through them (`assisted_params`),
+    never by their own fields: an uneven area map of a limbed shape has some field, which says
+    nothing about where its parts are. The result is the assisted rotation of each map."""
+    V, F, C = spot
+    A = embed(V, F, method="area")
+    Q = Rotation.random(random_state=8).as_matrix()
+    maps = [A, align.stable_normalize(A @ Q.T)]
+    seen = []
+    real = align.field_params
+    monkeypatch.setattr(align, "field_params", lambda meshes, ms: seen.append(ms) or real(meshes, ms))
+    out = align.align_for_remesh([(V, F), (V, F)], maps, conformal=[C, C])
+    assert seen and all(not np.allclose(ms[1], maps[1]) for ms in seen)
+    # both maps of the same vertices end up on each other (the copy turned back by Q^T)
+    assert _angles(out[0], out[1]).max() < 1e-2
+    assert_fold_free(out[1], F)
+
+
+def test_a_boost_that_folds_beyond_repair_falls_back_to_its_rotation(spot, monkeypatch):
+    V, F, S = spot
+    params = np.r_[0.3, -0.2, 0.1, 0.5, 0.0, 0.0]
+    real = align.transform_map
+
+    def no_boost(S, F, R=None, params=None, name="map"):
+        if params is not None and np.any(params[3:]):
+            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired")
+        return real(S, F, R=R, params=params, name=name)
+
+    monkeypatch.setattr(align, "transform_map", no_boost)
+    out = align._moved_map(S, F, params, "spot")
+    R = Rotation.from_rotvec(params[:3]).as_matrix()
+    assert _angles(out, align.stable_normalize(S) @ R.T).max() < 1e-6

@@ -567,6 +567,17 @@ def transform_map(S, F, R=None, params=None, name="map") -> np.ndarray:
     return repair_map(X, F, name)
 
 
+def _moved_map(S, F, params, name):
+    """`transform_map` by the Möbius params (6,), or by their rotation alone where the boost folds
+    the map beyond repair (a field fitted to a map that is not conformal can ask for that)."""
+    try:
+        return transform_map(S, F, params=params, name=name)
+    except MultimorphError:
+        if not np.any(params[3:]):
+            raise
+        return transform_map(S, F, params=np.r_[params[:3], 0.0, 0.0, 0.0], name=name)
+
+
 def _boost_gradually(S, F, c, steps=BOOST_STEPS):
     """S (n, 3) moved towards boost_c(S) along boost_{s c}, s from 0 to 1, each vertex as far as
     safe steps allow (fold-free throughout)."""
@@ -1110,7 +1121,8 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     return_motions also N rigid motions (R, t) that move each shape into the first's frame
     consistently with the maps (`rigid_motion`; identities for mode "none"), which a blend of the
     shapes needs: corresponding points must be near each other in space, not only on the sphere.
-    conformal: optional conformal maps of the shapes, for auto alignment of area maps."""
+    conformal: optional conformal maps of the shapes when `maps` are not conformal (area maps):
+    auto alignment then goes through them (`assisted_params`) instead of the maps' own fields."""
     maps = _align_for_remesh(meshes, maps, mode, landmarks, names, conformal)
     if not return_motions:
         return maps
@@ -1128,15 +1140,20 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None):
         return [stable_normalize(S) for S in maps]
     field = None
     if mode == "auto" and len(meshes) > 1:
-        # conformal maps: their area fields align them, intrinsically; no rigid frame to get wrong
         maps = [stable_normalize(S) for S in maps]
         maps = [condition_map(S, F) for (_, F), S in zip(meshes, maps)]
-        field = field_params(meshes, maps)
-        if field is None and ASSIST:
+        if conformal is not None and ASSIST:
+            # the maps are known not to be conformal: what is left of an area map's field (an
+            # uneven one of a limbed shape has some) says nothing about where its parts are
             field = assisted_params(meshes, maps, conformal)
+        else:
+            # conformal maps: their area fields align them, intrinsically; no rigid frame to get wrong
+            field = field_params(meshes, maps)
+            if field is None and ASSIST:
+                field = assisted_params(meshes, maps, conformal)
     if field is not None:
         names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
-        out = parallel_map(lambda k: transform_map(maps[k], meshes[k][1], params=field[k], name=names[k]), len(maps),
+        out = parallel_map(lambda k: _moved_map(maps[k], meshes[k][1], field[k], names[k]), len(maps),
                            _parallel(meshes))
         if landmarks is not None:
             from .landmarks import align_to_landmarks
