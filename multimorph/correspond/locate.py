@@ -28,6 +28,9 @@ from .grids import normalize
 EPS = 1e-12
 CANDIDATES = 4
 FALLBACK_CANDIDATES = 64
+# queries of at least this many points use both cores' threads; below it starting the threads costs
+# more than they save (the alignment locates a few hundred points hundreds of times)
+THREADED_QUERY = 50_000
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,7 @@ def _scores(U, faces, p):
 
 def _best_of(index, p, k):
     k = min(k, len(index.F))
-    _, cand = index.tree.query(p, k=k, workers=-1)
+    _, cand = index.tree.query(p, k=k, workers=-1 if len(p) >= THREADED_QUERY else 1)
     cand = cand.reshape(len(p), k)
     score = _scores(index.U, cand, p[:, None, :]).min(axis=2)
     j = score.argmax(axis=1)
