@@ -48,6 +48,14 @@ def test_real_meshes(name):
     check(V, F, area_map(V, F))
 
 
+def test_a_lion_pose_whose_limbs_the_band_map_squeezes():
+    """lion-07: its start leaves a mean |log area ratio| of 3.7, and stretch steps that aim at the
+    full target at once are cut to 0.1-15 % of their length by the fold-safe step (0.23 when the
+    iterations ran out); aiming partway reaches the goal."""
+    V, F = multimorph.read(MESHES / "blendsets" / "sumner-lion-poses" / "lion-07.obj")
+    check(V, F, area_map(V, F))
+
+
 def test_elongated_ellipsoid():
     V, F = ellipsoid((1.0, 1.0, 30.0))
     check(V, F, area_map(V, F))

@@ -15,7 +15,8 @@ Comput. 2019; spherical version 2020) in the stereographic charts of two opposit
 centred each time on the most uneven faces (or, after a step that gained little, on the rim of the
 last charts). A step solves the Laplacian whose weights are the cotangents of the current image
 scaled by each face's area ratio sphere / mesh; with equal ratios the current map solves it, so
-equal area is the fixed point, and faces that are too large get stiffer and shrink. A chart's
+equal area is the fixed point, and faces that are too large get stiffer and shrink; far from it a
+step aims only part of the way (`_step_target`), where its linearization still holds. A chart's
 factor preconditions conjugate gradients for later steps while its vertices stay put. Each
 candidate is accepted only as far as `foldfree.largest_safe_step` allows: no fold ever appears.
 Faces the step left far from their share, or that nearly stopped it, get vertex-by-vertex Newton
@@ -40,7 +41,7 @@ from .sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
 
 # stop once the mean |log area ratio| is this small
 TOLERANCE = 0.03
-MAX_ITERATIONS = 40
+MAX_ITERATIONS = 80
 # a hemisphere chart moves the vertices up to this far (in z) past its equator
 REACH = 0.1
 # re-choose a chart's moving vertices once a held one is this far inside, or a moving one this
@@ -58,6 +59,8 @@ NEWTON_DAMPING = 1e-3
 # and only while the axial imbalance (`_axial_imbalance`) is above this
 REBALANCE_STEPS = 60
 AXIAL_IMBALANCE = 0.3
+# a stretch step aims at face areas at most this far (mean |log ratio|) from the current ones
+STEP_REACH = 0.6
 
 
 # ---------------------------------------------------------------- small geometry helpers
@@ -519,6 +522,20 @@ def _relax(S, F, target, color, active, backtracks=6):
     return S
 
 
+def _step_target(target, sa):
+    """The face areas (m,) a stretch step aims at: the targets (m,), or where the current solid
+    angles sa (m,) are far from them, the areas on the way there (log ratios scaled down to a mean
+    of STEP_REACH). Far from equal area the full step's linearization asks for moves that fold
+    faces, and its fold-safe part is then ~1 % of it: the stretch steps crawl (lion poses, whose
+    limbs a band map squeezes, ended at mean |log area ratio| 0.2-1.6; aiming partway, 0.03)."""
+    r = np.log(target / sa)
+    spread = float(np.mean(np.abs(r)))
+    if spread <= STEP_REACH:
+        return target
+    aim = sa * np.exp((STEP_REACH / spread) * r)
+    return aim * (target.sum() / aim.sum())
+
+
 def _energy(S, F, target):
     """sum t (σ + 1/σ) over the faces (σ = solid angle / target t): minimal (2 sum t) at equal
     area, infinite once a face folds."""
@@ -710,7 +727,7 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         d_start = d
         sa = solid_angles(S, F)
         for chart in charts:
-            C = chart.step(S, F, target)
+            C = chart.step(S, F, _step_target(target, sa))
             S, limit, sa = _chart_safe_step(S, C, F, chart.faces, chart.I, sa)
             ratio = np.abs(np.log(sa / target))
             # relax where the step left faces far from their share or nearly folded some
