@@ -33,13 +33,14 @@ from scipy.spatial.transform import Rotation
 from multimorph.correspond.align import DEFAULT_MODE, align_for_remesh, condition_map, fit_mobius, kabsch, transform_map
 from multimorph.correspond.landmarks import align_to_landmarks, farthest_points
 from multimorph.correspond.remesh import remesh
-from multimorph.mesh.distance import point_mesh_distance
+from multimorph.mesh.distance import point_mesh_distance, sample_surface
 from multimorph.mesh.io import read
 from multimorph.sphere.embed import DEFAULT_METHOD, embed
 
 FOLDER = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "blendsets" / "sumner-lion-poses"
 GOAL_MEAN = {"none": 0.06, "8": 0.03}
 LANDMARKS = 8
+SURFACE_SAMPLES = 20_000
 
 
 def barycentric(X, T):
@@ -77,6 +78,19 @@ def errors(P0, Pk, V0, F0, Vk_true, motion, diag):
     return np.linalg.norm(Pk - truth, axis=1) / diag
 
 
+def surface_errors(P0, Pk, GF, V0, F0, Vk_true, motion, diag, samples=SURFACE_SAMPLES):
+    """Distances (samples,) relative to diag between where the remesh sends area-uniform points x
+    of pose 0 (x's closest point on the remesh P0, at the same barycentric coordinates of its
+    grid face on Pk) and x's true image on pose k: every part of the surface counts by its area,
+    also where the grid is sparse (the limbs of a conformal map)."""
+    x, f = sample_surface(V0, F0, samples, seed=1, return_faces=True)
+    R, t = motion
+    truth = np.einsum("kj,kjc->kc", barycentric(x, V0[F0[f]]), Vk_true[F0[f]]) @ R.T + t
+    _, q, g = point_mesh_distance(x, P0, GF, return_closest=True)
+    sent = np.einsum("kj,kjc->kc", barycentric(q, P0[GF[g]]), Pk[GF[g]])
+    return np.linalg.norm(sent - truth, axis=1) / diag
+
+
 def oracle(S0, F0, Sk, Fk, perm):
     """Maps aligned by the Möbius map fitted to the true correspondence (vertex v of pose 0 is
     vertex perm[v] of pose k): the best that rotations and Möbius maps can do."""
@@ -107,10 +121,12 @@ def main():
     marks0 = farthest_points(V0, LANDMARKS, start=int(np.argmax(np.linalg.norm(V0 - V0.mean(0), axis=1))))
     print(f"correspondence on Sumner's lion poses: {args.reference} vs lion-0k, shuffled and moved, "
           f"embedding '{args.method}', --align {DEFAULT_MODE}, grid {args.grid}")
-    print("distance from the true correspondence, relative to pose k's bounding-box diagonal, over the grid vertices\n")
-    head = (f"  {'pose k':10s} {'mean %':>7s} {'p95 %':>7s}   {'mean %':>7s} {'p95 %':>7s}   {'mean %':>7s}"
-            f"   {'embedding':18s} {'embed s':>7s} {'align s':>7s} {'marks s':>7s}")
-    print(f"  {'':10s} {'no landmarks':>15s}   {f'{LANDMARKS} landmarks':>15s}   {'oracle':>7s}")
+    print("distance from the true correspondence, relative to pose k's bounding-box diagonal, over the grid vertices"
+          f" (the goal's measure) and, 'surface', over {SURFACE_SAMPLES} area-uniform points of pose 0 (every part by"
+          " its area)\n")
+    head = (f"  {'pose k':10s} {'mean %':>7s} {'p95 %':>7s} {'surface':>7s}   {'mean %':>7s} {'p95 %':>7s} {'surface':>7s}"
+            f"   {'mean %':>7s}   {'embedding':18s} {'embed s':>7s} {'align s':>7s} {'marks s':>7s}")
+    print(f"  {'':10s} {'no landmarks':>23s}   {f'{LANDMARKS} landmarks':>23s}   {'oracle':>7s}")
     print(head)
     rows = []
     for number, k in enumerate(int(x) for x in args.poses.split(",")):
@@ -136,17 +152,19 @@ def main():
         for m in (maps, marked, oracle(S0, F0, Sk, Fm, perm)):
             ms, _ = remesh(meshes, m, grid=args.grid, samples=0)
             out.append(errors(ms.P[0], ms.P[1], V0, F0, Vk, motion, diag))
+            if len(out) < 4:
+                out.append(surface_errors(ms.P[0], ms.P[1], ms.F, V0, F0, Vk, motion, diag))
         rows.append(out)
-        e0, e1, e2 = out
-        print(f"  {name:10s} {100 * e0.mean():7.2f} {100 * np.percentile(e0, 95):7.2f}   "
-              f"{100 * e1.mean():7.2f} {100 * np.percentile(e1, 95):7.2f}   {100 * e2.mean():7.2f}   "
+        e0, s0, e1, s1, e2 = out
+        print(f"  {name:10s} {100 * e0.mean():7.2f} {100 * np.percentile(e0, 95):7.2f} {100 * s0.mean():7.2f}   "
+              f"{100 * e1.mean():7.2f} {100 * np.percentile(e1, 95):7.2f} {100 * s1.mean():7.2f}   {100 * e2.mean():7.2f}   "
               f"{method:18s} {t_embed:7.2f} {t_align:7.2f} {t_marks:7.2f}", flush=True)
-    e0, e1, e2 = (np.concatenate([r[i] for r in rows]) for i in range(3))
-    print(f"  {'all':10s} {100 * e0.mean():7.2f} {100 * np.percentile(e0, 95):7.2f}   "
-          f"{100 * e1.mean():7.2f} {100 * np.percentile(e1, 95):7.2f}   {100 * e2.mean():7.2f}")
+    e0, s0, e1, s1, e2 = (np.concatenate([r[i] for r in rows]) for i in range(5))
+    print(f"  {'all':10s} {100 * e0.mean():7.2f} {100 * np.percentile(e0, 95):7.2f} {100 * s0.mean():7.2f}   "
+          f"{100 * e1.mean():7.2f} {100 * np.percentile(e1, 95):7.2f} {100 * s1.mean():7.2f}   {100 * e2.mean():7.2f}")
     ok0 = e0.mean() <= GOAL_MEAN["none"]
     ok1 = e1.mean() <= GOAL_MEAN["8"]
-    print(f"  {'goal':10s} {'<= 6.00':>7s} {'':>7s}   {'<= 3.00':>7s}")
+    print(f"  {'goal':10s} {'<= 6.00':>7s} {'':>15s}   {'<= 3.00':>7s}")
     print(f"\n  without landmarks: mean {100 * e0.mean():.2f} % ({'meets' if ok0 else 'misses'} <= 6 %); "
           f"with {LANDMARKS}: mean {100 * e1.mean():.2f} % ({'meets' if ok1 else 'misses'} <= 3 %)")
     print(f"  total {time.perf_counter() - t_all:.1f} s (embedding {args.reference}: {t_embed0:.2f} s, "
