@@ -39,6 +39,10 @@ GOALS = {
 }
 
 
+# cpu seconds at 50k vertices (scaled linearly to the bumpy sphere's size)
+TIME_GOALS = {"conformal": 0.5, "area": 3.0}
+
+
 def bumpy(V):
     """A smooth star-shaped surface over the unit-sphere points V."""
     rng = np.random.default_rng(7)
@@ -144,7 +148,7 @@ def main():
                 ok = False
                 notes.append("area goal 0.05 missed")
             # the time goal is for 50k vertices; a larger mesh gets it scaled linearly
-            budget = 3.0 * r["vertices"] / 50_000
+            budget = TIME_GOALS["area"] * r["vertices"] / 50_000
             if m == "area" and r["vertices"] >= 50_000 and r["cpu"] > budget:
                 ok = False
                 notes.append(f"time goal {budget:.1f} cpu s (3 s at 50k) missed")
@@ -181,6 +185,8 @@ def main():
             secs[m].append(wall)
             cpus[m].append(cpu)
             row.append(f"{wall:12.3f} {cpu:6.2f}")
+            if f == freqs[0] and cpu > TIME_GOALS[m] * len(V) / 50_000:
+                misses.append(f"{m} time at {len(V)} vertices ({cpu:.2f} cpu s > {TIME_GOALS[m]} s at 50k, scaled)")
         sizes.append(len(V))
         print(f"{len(V):9d} " + " ".join(row), flush=True)
     for m in timed:
