@@ -14,8 +14,10 @@ from multimorph.mesh.distance import (
     closest_point_on_triangles,
     directed_distances,
     hausdorff,
+    max_distance,
     point_mesh_distance,
     sample_surface,
+    vertex_max_and_samples,
 )
 from multimorph.mesh.io import read
 
@@ -206,3 +208,26 @@ def test_vertices_known_on_b_are_zero_and_the_samples_unchanged(spot):
     assert full[:n].max() < 1e-12 * diag
     assert np.array_equal(known[n:], full[n:]) and np.array_equal(on, on_full)
     assert np.array_equal(near[n:], near_full[n:])
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.0, 0.05, 1.0]))
+def test_max_distance_from_upper_bounds_is_the_largest_distance(seed, slack):
+    """Bounds from a point of the mesh (a random vertex's distance, at least the true one, loosened
+    by `slack` of it) give the same maximum as measuring every point."""
+    V, F = mixed_mesh(seed % 1000)
+    rng = np.random.default_rng(seed)
+    points = sample_surface(V, F, 3000, seed=seed % 1000) + 0.05 * rng.normal(size=(3000, 3))
+    d = point_mesh_distance(points, V, F)
+    near_vertex = np.linalg.norm(points - V[rng.integers(0, len(V), size=len(points))], axis=1)
+    upper = np.maximum(d * (1 + slack * rng.random(len(d))), np.minimum(near_vertex, d * (1 + slack)))
+    assert max_distance(points, V, F, upper) == d.max()
+
+
+def test_vertex_max_and_samples_match_directed_distances(spot):
+    V, F = spot
+    S, G = icosphere(3)
+    W = S * np.linalg.norm(np.ptp(V, axis=0)) / 3 + V.mean(axis=0)
+    full, _, _ = directed_distances(V, F, W, G, samples=500)
+    top, area = vertex_max_and_samples(V, F, W, G, full[: len(V)] * 1.5, samples=500)
+    assert top == full[: len(V)].max() and np.array_equal(area, full[len(V):])

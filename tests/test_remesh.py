@@ -336,3 +336,16 @@ def test_distances_measured_in_worker_processes_equal_the_sequential_ones(shapes
         assert (a["hausdorff"], a["rms"]) == (b["hausdorff"], b["rms"])
         assert b["seconds"]["distance"] > 0
     assert ("distance", 3, 3) in events
+
+
+def test_the_report_measures_vertices_from_their_bounds_with_the_same_figures(shapes):
+    """The report measures the original's vertices only as far as their largest distance needs
+    (bounds from the remesh point at each vertex's sphere position); its Hausdorff and RMS equal
+    those of measuring every vertex."""
+    from multimorph.correspond.remesh import _sampled
+
+    meshes, maps = shapes
+    ms, report = remesh(meshes, maps, grid="ico:3", samples=2000)
+    for (V, F), S, P, entry in zip(meshes, maps, ms.P, report["shapes"]):
+        h, rms, _ = _sampled((V, F, S), P, ms.F, 2000)
+        assert (entry["hausdorff"], entry["rms"]) == (h / entry["diagonal"], rms / entry["diagonal"])

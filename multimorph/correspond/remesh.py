@@ -33,7 +33,7 @@ import time
 import numpy as np
 
 from ..errors import MultimorphError
-from ..mesh.distance import directed_distances, summarize_distances
+from ..mesh.distance import directed_distances, summarize_distances, vertex_max_and_samples
 from .grids import DEFAULT_GRID, check_shapes, normalize, parse_grid, unique_edges
 from .locate import build_index, locate
 from .morphset import MorphSet
@@ -138,14 +138,21 @@ def _face_max(index, values, size):
     return out
 
 
+def _vertex_gaps(GS, GF, P, shape, index_grid):
+    """Distance (n,) from each vertex of the original to the remesh point at its own sphere
+    position (an upper bound of its distance to the remesh), and that position's grid face (n,)."""
+    V, _, S = shape
+    gface, gbary = locate(GS, GF, S, index=index_grid)
+    return np.linalg.norm(V - interpolate(P, GF, gface, gbary), axis=1), gface
+
+
 def _face_errors(GS, GF, P, shape, index_map, index_grid, diag, E, FE):
     """Error estimate (m_grid,) of each grid face for one shape, relative to its diagonal, and the
     length (e,) of every grid edge E (e, 2) on the surface, relative to the diagonal: the polyline
     through the surface point at the edge's sphere midpoint. FE (m_grid, 3): the faces' edges."""
     V, F, S = shape
-    gface, gbary = locate(GS, GF, S, index=index_grid)
-    Q = interpolate(P, GF, gface, gbary)
-    e_vertex = _face_max(gface, np.linalg.norm(V - Q, axis=1), len(GF))
+    gap, gface = _vertex_gaps(GS, GF, P, shape, index_grid)
+    e_vertex = _face_max(gface, gap, len(GF))
     centroid = normalize(GS[GF[:, 0]] + GS[GF[:, 1]] + GS[GF[:, 2]])
     X = resample(V, F, S, centroid, index=index_map)
     e_centroid = np.linalg.norm(X - P[GF].mean(axis=1), axis=1)
@@ -175,25 +182,26 @@ def _limit_marks(GS, GF, order, budget, E, FE, length):
     return best
 
 
-def _sampled(shape, P, GF, samples):
-    """Both directions' sample distances between a shape and its remesh, and the error (m_grid,)
-    they give each grid face (a remesh sample counts for the face it lies on, an original sample
-    for the grid face closest to it)."""
+def _sampled(shape, P, GF, samples, gaps=None):
+    """Both directions' sample distances between a shape and its remesh, summarized as (Hausdorff,
+    RMS), and the error (m_grid,) they give each grid face (a remesh sample counts for the face it
+    lies on, an original sample for the grid face closest to it). With gaps (n,), upper bounds of
+    the original's vertex distances (`_vertex_gaps`), and area samples, the vertices are measured
+    only as far as their largest distance needs (the RMS is over the area samples) and the face
+    errors are None: the same figures, for the report."""
     V, F, _ = shape
-    d_orig, _, near = directed_distances(V, F, P, GF, samples)
     # every grid vertex is placed on one of the original's triangles: at distance 0
     d_grid, on, _ = directed_distances(P, GF, V, F, samples, vertices_on_b=True)
+    if gaps is not None and samples > 0:
+        top, d_area = vertex_max_and_samples(V, F, P, GF, gaps, samples)
+        h, rms = summarize_distances(np.r_[top, d_area], 1, d_grid, len(P))
+        return h, rms, None
+    d_orig, _, near = directed_distances(V, F, P, GF, samples)
     err = np.zeros(len(GF))
     np.maximum.at(err, near, d_orig)
     np.maximum.at(err, on[on >= 0], d_grid[on >= 0])
     h, rms = summarize_distances(d_orig, len(V), d_grid, len(P))
     return h, rms, err
-
-
-def _measure_one(shape, P, GF, samples):
-    t = time.perf_counter()
-    out = _sampled(shape, P, GF, samples)
-    return out, time.perf_counter() - t
 
 
 def remesh(
@@ -248,12 +256,19 @@ def remesh(
         seconds[i]["locate"] = time.perf_counter() - t
         say("locate", i + 1, N)
 
-    def measure():
+    def measure(report_only=False):
         # one shape per forked worker process (`parallel.parallel_map`; 8 shapes of 50k vertices
-        # to ico:6: 6.4 s on one core, 3.5 s on two)
+        # to ico:6: 6.4 s on one core, 3.5 s on two); for the report alone the vertices' bounds
+        # spare most of their distances
         parallel = sum(len(V) + len(P[i]) for i, (V, _, _) in enumerate(shapes)) >= PARALLEL_MIN_POINTS
-        results = parallel_map(lambda i: _measure_one(shapes[i], P[i], GF, samples), N, parallel,
-                               done=lambda count: say("distance", count, N))
+        index_grid = build_index(GS, GF) if report_only else None
+
+        def one(i):
+            t = time.perf_counter()
+            gaps = _vertex_gaps(GS, GF, P[i], shapes[i], index_grid)[0] if report_only else None
+            return _sampled(shapes[i], P[i], GF, samples, gaps), time.perf_counter() - t
+
+        results = parallel_map(one, N, parallel, done=lambda count: say("distance", count, N))
         for i, (_, sec) in enumerate(results):
             seconds[i]["distance"] += sec
         return [r for r, _ in results]
@@ -310,7 +325,7 @@ def remesh(
         met = None if max_error is None else bool(met)
 
     if measured is None:
-        measured = measure()
+        measured = measure(report_only=True)
     morphset = MorphSet(names, GF, np.stack(P))
     entries = []
     for i, (V, F, S) in enumerate(shapes):

@@ -255,10 +255,43 @@ def _fixed_candidates(search, p):
 def point_mesh_distance(points, V, F, return_closest: bool = False):
     """Exact Euclidean distance (k,) from every point (k, 3) to the triangle mesh V (n, 3), F (m, 3),
     in mesh units. With return_closest, also the closest points (k, 3) and their faces (k,)."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    search = _Search(V, F)
+    search = _Search(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
+    d, q, f = _distances(search, np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    return (d, q, f) if return_closest else d
+
+
+def max_distance(points, V, F, upper) -> float:
+    """The largest exact distance from the points (k, 3) to the mesh V (n, 3), F (m, 3), given an
+    upper bound (k,) of each point's distance (its distance to some point of the mesh). Points are
+    measured in decreasing order of their bounds, in doubling batches, until the largest distance
+    found is at least every bound left: for a mesh close to the points, a small fraction of them."""
+    search = _Search(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
+    return _max_distance(search, np.asarray(points, dtype=np.float64).reshape(-1, 3), upper)
+
+
+def _max_distance(search, p, upper):
+    upper = np.asarray(upper, dtype=np.float64)
+    order = np.argsort(-upper, kind="stable")
+    best, start, batch = 0.0, 0, 1024
+    while start < len(order) and upper[order[start]] > best:
+        ids = order[start : start + batch]
+        best = max(best, float(_distances(search, p[ids])[0].max()))
+        start, batch = start + len(ids), 2 * batch
+    return best
+
+
+def vertex_max_and_samples(Va, Fa, Vb, Fb, upper, samples: int = 20000, seed: int = 0):
+    """(largest distance of mesh a's vertices to mesh b, distances (samples,) of a's area samples to
+    b): the samples of `directed_distances` (same seed), the vertices measured only as far as
+    their maximum needs (`max_distance`, with upper bounds (n_a,) of their distances)."""
+    Va = np.asarray(Va, dtype=np.float64)
+    search = _Search(np.asarray(Vb, dtype=np.float64), np.asarray(Fb, dtype=np.int64))
+    d = _distances(search, sample_surface(Va, Fa, samples, seed))[0]
+    return _max_distance(search, Va, upper), d
+
+
+def _distances(search, p):
+    """Exact distance (k,), closest point (k, 3) and face (k,) of points p (k, 3) on the mesh of `search`."""
     d = np.empty(len(p))
     q = np.empty((len(p), 3))
     f = np.empty(len(p), dtype=np.int64)
@@ -270,7 +303,7 @@ def point_mesh_distance(points, V, F, return_closest: bool = False):
             d2, q2, f2 = _within(search, p[rest], d[rest])
             found = f2 >= 0
             d[rest[found]], q[rest[found]], f[rest[found]] = d2[found], q2[found], f2[found]
-    return (d, q, f) if return_closest else d
+    return d, q, f
 
 
 def sample_surface(V, F, count: int, seed: int = 0, return_faces: bool = False):
