@@ -181,3 +181,21 @@ def test_orientation_is_accurate_on_tiny_triangles(seed, size):
         # bound on 186 of 200 such triangles); the edge form keeps them
         assert abs(orientation(S, F)[0] - exact) <= 1e-9 * abs(exact)
         assert np.sign(solid_angles(S, F)[0]) == np.sign(exact)
+
+
+def test_untangle_gives_up_early_when_every_round_folds_more(monkeypatch):
+    """The band map of a pin of aspect 30 (no latitude blending) cannot be untangled: each larger
+    re-embedded region folds more faces. It stops after GIVE_UP_ROUNDS such rounds instead of
+    running all of them (the area map then tries its next start)."""
+    from multimorph.samples import make
+    from multimorph.sphere import authalic
+
+    V, F = make("pin", 32, 30.0)
+    H, twin = authalic._check_mesh(V, F, "pin")
+    B = authalic._band_map(V, F, H, twin, 0.0)
+    calls = []
+    real = foldfree._tutte_region
+    monkeypatch.setattr(foldfree, "_tutte_region", lambda *a: calls.append(1) or real(*a))
+    with pytest.raises(MeshTopologyError):
+        foldfree.untangle(B, F, name="pin")
+    assert len(calls) == foldfree.GIVE_UP_ROUNDS

@@ -22,6 +22,10 @@ from .quality import orientation  # det[a, b, c] per face, re-exported: foldfree
 
 # fraction of the exact distance to the first degenerate face that a safe step goes
 BACKOFF = 0.9
+# untangling gives up once this many rounds in a row left more folds than the one before, and more
+# than this many times the folds it started with
+GIVE_UP_ROUNDS = 4
+GIVE_UP_GROWTH = 4
 
 
 def _normalize(X):
@@ -280,6 +284,7 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
     W = A if weights is None else sp.csr_matrix(weights)
     region = np.zeros(n, dtype=bool)
     region[F[bad]] = True
+    left, growing = int(bad.sum()), 0
     for _ in range(max_rounds):
         region = region | (A @ region > 0)
         if region.sum() > n // 2:
@@ -294,6 +299,12 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
         if not bad_t2.any():
             return T2
         region[F[bad_t2]] = True
+        # a region whose re-embedding folds more faces round after round (a band map's squeezed
+        # tube) will not come right: give up early, the caller has other starts
+        growing = growing + 1 if bad_t2.sum() > max(left, 1) else 0
+        left = int(bad_t2.sum())
+        if growing == GIVE_UP_ROUNDS and left > GIVE_UP_GROWTH * int(bad.sum()):
+            break
     raise MeshTopologyError(
         f"{name}: {int(bad.sum())} folded faces of the sphere map could not be untangled locally; "
         "check that the mesh is a clean closed genus-0 surface"
