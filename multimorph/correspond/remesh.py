@@ -261,11 +261,12 @@ def remesh(
         # to ico:6: 6.4 s on one core, 3.5 s on two); for the report alone the vertices' bounds
         # spare most of their distances
         parallel = sum(len(V) + len(P[i]) for i, (V, _, _) in enumerate(shapes)) >= PARALLEL_MIN_POINTS
-        index_grid = build_index(GS, GF) if report_only else None
+        bounded = report_only and samples > 0  # without area samples the RMS needs every vertex
+        index_grid = build_index(GS, GF) if bounded else None
 
         def one(i):
             t = time.perf_counter()
-            gaps = _vertex_gaps(GS, GF, P[i], shapes[i], index_grid)[0] if report_only else None
+            gaps = _vertex_gaps(GS, GF, P[i], shapes[i], index_grid)[0] if bounded else None
             return _sampled(shapes[i], P[i], GF, samples, gaps), time.perf_counter() - t
 
         results = parallel_map(one, N, parallel, done=lambda count: say("distance", count, N))

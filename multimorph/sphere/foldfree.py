@@ -266,7 +266,7 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
     symmetric (n, n) matrix of positive edge weights for that embedding (default: uniform); weights
     that follow the map's local stretch keep anisotropic regions from folding at their rim.
     Raises MeshTopologyError if the folds cannot be removed while at most half of the vertices
-    are moved."""
+    are moved, or once larger regions keep folding more faces (GIVE_UP_ROUNDS, GIVE_UP_GROWTH)."""
     S = _normalize(np.asarray(S, dtype=np.float64))
     F = np.asarray(F, dtype=np.int64)
     n = len(S)
@@ -303,7 +303,7 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
         # tube) will not come right: give up early, the caller has other starts
         growing = growing + 1 if bad_t2.sum() > max(left, 1) else 0
         left = int(bad_t2.sum())
-        if growing == GIVE_UP_ROUNDS and left > GIVE_UP_GROWTH * int(bad.sum()):
+        if growing >= GIVE_UP_ROUNDS and left > GIVE_UP_GROWTH * int(bad.sum()):
             break
     raise MeshTopologyError(
         f"{name}: {int(bad.sum())} folded faces of the sphere map could not be untangled locally; "
