@@ -2,8 +2,9 @@
 
 Part 1: every mesh of shared/meshes/genus0, every sample shape (capsule, pin and hose also at
 aspect 10 and 30) and the 1:1:10 and 1:1:30 ellipsoids (a 20,480-face icosphere scaled, the
-cases on which the published fast spherical conformal map folds) and armadillo split 4:1 at its
-edge midpoints (58,342 vertices: a real scan at the size of the time goal) x every method: vertices,
+cases on which the published fast spherical conformal map folds), armadillo split 4:1 at its
+edge midpoints (58,342 vertices: a real scan at the size of the time goal) and two lion poses of
+shared/meshes/blendsets (limbs) x every method: vertices,
 folds, coverage error, mean/max angle distortion, mean |log area ratio|, seconds, fallback.
 Part 2: time against size on a bumpy sphere (a geodesic icosphere of frequency f has 10 f² + 2
 vertices, so any size can be made) from 50k to 500k vertices, median of 3 runs at 50k, and the
@@ -31,6 +32,7 @@ from multimorph.sphere.embed import METHODS
 
 ROOT = Path(__file__).resolve().parents[1]
 GENUS0 = ROOT.parent / "shared" / "meshes" / "genus0"
+LIONS = ROOT.parent / "shared" / "meshes" / "blendsets" / "sumner-lion-poses"
 SMOOTH = {"spot", "bunny", "decimated-max", "armadillo"}
 GOALS = {
     "conformal": "0 folds; angle mean <= 1.5 deg on smooth meshes; <= 0.5 s at 50k",
@@ -92,6 +94,11 @@ def meshes(quick, words=None):
     for c in (10.0, 30.0):
         if wanted(f"ellipsoid 1:1:{c:g}"):
             yield f"ellipsoid 1:1:{c:g}", *ellipsoid(c)
+    # beyond the list: a body with four legs, a tail and a mane, in the poses whose limbs
+    # the area map's start squeezes most
+    for pose in ("lion-07", "lion-09"):
+        if not quick and wanted(pose):
+            yield pose, *multimorph.read(LIONS / f"{pose}.obj")
 
 
 def run(V, F, method):
