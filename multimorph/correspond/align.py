@@ -1094,7 +1094,7 @@ def rigid_motion(meshes, maps, level: int = 3) -> list[tuple[np.ndarray, np.ndar
     from .remesh import resample
 
     G = icosphere(level)[0]
-    P = [resample(V, F, S, G) for (V, F), S in zip(meshes, maps)]
+    P = parallel_map(lambda k: resample(*meshes[k], maps[k], G), len(meshes), _parallel(meshes))
     out = [(np.eye(3), np.zeros(3))]
     for Pk in P[1:]:
         w = np.ones(len(G))
