@@ -124,38 +124,63 @@ def test_maps_of_two_copies_agree_after_alignment(spot, mode):
     assert np.median(after) < 1e-3 and after.max() < 1e-2
 
 
+def lion_pair(pose):
+    """lion-reference and lion-<pose> shuffled and moved: (V0, F0), (W, G) and the motion (R, t)."""
+    V0, F0 = read(LIONS / "lion-reference.obj")
+    V1, F1 = read(LIONS / f"lion-{pose:02d}.obj")
+    W, G, _, motion = moved(V1, F1, 4)
+    return (V0, F0), (W, G), V1, motion
+
+
+def correspondence_error(lions, maps):
+    """Mean distance, relative to the diagonal, between where a grid vertex lands on the moved
+    pose and where the true correspondence (the poses share faces) carries its place on the
+    reference, for the remesh of `lion_pair`'s shapes through `maps`."""
+    from multimorph.mesh.distance import point_mesh_distance
+
+    (V0, F0), (W, G), V1, (R, t) = lions
+    ms, _ = remesh([(V0, F0), (W, G)], maps, grid="ico:3", samples=0)
+    _, q, f = point_mesh_distance(ms.P[0], V0, F0, return_closest=True)
+    T = V0[F0[f]]
+    # barycentric coordinates of q in its face
+    v0, v1, v2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0], q - T[:, 0]
+    d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
+    d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)
+    den = d00 * d11 - d01 * d01
+    bv, bw = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+    B = np.stack([1 - bv - bw, bv, bw], axis=1)
+    truth = np.einsum("kj,kjc->kc", B, V1[F0[f]]) @ R.T + t
+    return float(np.mean(np.linalg.norm(ms.P[1] - truth, axis=1)) / np.linalg.norm(np.ptp(V1, axis=0)))
+
+
 @pytest.mark.parametrize("pose, bound", [(3, 0.04), (5, 0.04), (9, 0.09)])
 def test_auto_aligns_two_lion_poses_better_than_none(pose, bound):
     """Two poses of the lion, embedded as unrelated meshes: the true correspondence is known, and
     remeshed through aligned maps a grid vertex lands near its true place on the other pose.
     Poses 5 and 9 are the ones whose rigid pre-alignment turns the body around (ICP of the
     surfaces fits them better back to front), which alignment by the conformal factor avoids."""
-    V0, F0 = read(LIONS / "lion-reference.obj")
-    V1, F1 = read(LIONS / f"lion-{pose:02d}.obj")
-    W, G, perm, (R, t) = moved(V1, F1, 4)
-    maps = [embed(V0, F0, method="conformal"), embed(W, G, method="conformal")]
-    diag = np.linalg.norm(V1.max(0) - V1.min(0))
-
-    def mean_error(m):
-        ms, _ = remesh([(V0, F0), (W, G)], m, grid="ico:3", samples=0)
-        from multimorph.mesh.distance import point_mesh_distance
-
-        _, q, f = point_mesh_distance(ms.P[0], V0, F0, return_closest=True)
-        T = V0[F0[f]]
-        # barycentric coordinates of q in its face; the poses share faces
-        v0, v1, v2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0], q - T[:, 0]
-        d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
-        d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)
-        den = d00 * d11 - d01 * d01
-        bv, bw = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
-        B = np.stack([1 - bv - bw, bv, bw], axis=1)
-        truth = np.einsum("kj,kjc->kc", B, V1[F0[f]]) @ R.T + t
-        return float(np.mean(np.linalg.norm(ms.P[1] - truth, axis=1)) / diag)
-
+    lions = lion_pair(pose)
+    meshes = list(lions[:2])
+    maps = [embed(V, F, method="conformal") for V, F in meshes]
+    mean_error = lambda m: correspondence_error(lions, m)  # noqa: E731
     unaligned = mean_error([align.stable_normalize(m) for m in maps])
-    aligned = mean_error(align.align_for_remesh([(V0, F0), (W, G)], maps, mode="auto"))
+    aligned = mean_error(align.align_for_remesh(meshes, maps, mode="auto"))
     assert unaligned > 0.1
     assert aligned < bound
+
+
+def test_area_maps_of_two_lion_poses_take_the_rotation_their_conformal_factors_agree_on(monkeypatch):
+    """Area maps of two poses, aligned through their conformal maps: the rotation fitted to the
+    conformal partners and then polished so that the conformal factors agree on the area maps
+    puts a grid vertex nearer its true place than the fitted rotation alone."""
+    lions = lion_pair(5)
+    meshes = list(lions[:2])
+    maps = [embed(V, F, method="area") for V, F in meshes]
+    conformal = [embed(V, F, method="conformal") for V, F in meshes]
+    polished = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
+    monkeypatch.setattr(align, "_polish_rotation", lambda R, ref, shape: R)
+    fitted = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
+    assert polished < 0.08 < 0.1 < fitted
 
 
 def test_area_field_tells_conformal_maps_from_area_maps():
@@ -387,7 +412,7 @@ def test_area_maps_with_conformal_maps_given_are_aligned_through_them(spot, monk
     maps = [A, align.stable_normalize(A @ Q.T)]
     seen = []
     real = align.field_params
-    monkeypatch.setattr(align, "field_params", lambda meshes, ms: seen.append(ms) or real(meshes, ms))
+    monkeypatch.setattr(align, "field_params", lambda meshes, ms, **kw: seen.append(ms) or real(meshes, ms, **kw))
     out = align.align_for_remesh([(V, F), (V, F)], maps, conformal=[C, C])
     assert seen and all(not np.allclose(ms[1], maps[1]) for ms in seen)
     # both maps of the same vertices end up on each other (the copy turned back by Q^T)
