@@ -5,8 +5,9 @@
 0. `field_params`: the log area ratio of a conformal map is its conformal factor, intrinsic, so the
    Möbius-centred conformal maps of two poses of one body differ by a rotation, which the fields
    find (coarse-to-fine search over SO(3), then least squares). Area-preserving maps have a flat
-   field: `assisted_params` embeds the shapes conformally too, aligns those, and fits each area
-   map's rotation to the correspondence they give. Rigid pre-alignment of posed surfaces turned
+   field: `assisted_params` embeds the shapes conformally too, aligns those, fits each area map's
+   rotation to the correspondence they give, and polishes it so that the conformal factors agree
+   on the area maps themselves. Rigid pre-alignment of posed surfaces turned
    lion poses around (ICP fits them better back to front); this does not.
 
 Without usable fields (a sphere among the shapes), two stages, both on plain arrays:
