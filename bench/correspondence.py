@@ -18,7 +18,7 @@ correspondence (which alignment without landmarks cannot know): what rotations a
 can achieve at best with these sphere maps. The embedding column says which method made pose k's
 map (the default method, or the fallback embed used).
 
-    .venv/bin/python bench/correspondence.py [--poses 1,3,5,7,9] [--grid ico:5] [--method conformal]
+    .venv/bin/python bench/correspondence.py [--poses 1,3,5,7,9] [--grid ico:5] [--method conformal] [--align warp]
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from multimorph.correspond.align import DEFAULT_MODE, align_for_remesh, condition_map, fit_mobius, kabsch, transform_map
+from multimorph.correspond.align import DEFAULT_MODE, MODES, align_for_remesh, condition_map, fit_mobius, kabsch, transform_map
 from multimorph.correspond.landmarks import align_to_landmarks, farthest_points
 from multimorph.correspond.remesh import remesh
 from multimorph.mesh.distance import point_mesh_distance, sample_surface
@@ -109,6 +109,7 @@ def main():
     ap.add_argument("--poses", default="1,3,5,7,9", help="pose numbers k of lion-0k")
     ap.add_argument("--grid", default="ico:5")
     ap.add_argument("--method", default=DEFAULT_METHOD, help="embedding method (default: embed's default)")
+    ap.add_argument("--align", choices=MODES, default=DEFAULT_MODE, help=f"alignment mode (default {DEFAULT_MODE})")
     args = ap.parse_args()
     t_all = time.perf_counter()
     V0, F0 = read(FOLDER / f"{args.reference}.obj")
@@ -120,7 +121,7 @@ def main():
     t_embed0 = time.perf_counter() - t
     marks0 = farthest_points(V0, LANDMARKS, start=int(np.argmax(np.linalg.norm(V0 - V0.mean(0), axis=1))))
     print(f"correspondence on Sumner's lion poses: {args.reference} vs lion-0k, shuffled and moved, "
-          f"embedding '{args.method}', --align {DEFAULT_MODE}, grid {args.grid}")
+          f"embedding '{args.method}', --align {args.align}, grid {args.grid}")
     print("distance from the true correspondence, relative to pose k's bounding-box diagonal, over the grid vertices"
           f" (the goal's measure) and, 'surface', over {SURFACE_SAMPLES} area-uniform points of pose 0 (every part by"
           " its area)\n")
@@ -143,7 +144,7 @@ def main():
         method = info["method"] + (f" > {info['fallback']}" if info.get("fallback") else "")
         meshes = [(V0, F0), (Vm, Fm)]
         t = time.perf_counter()
-        maps = align_for_remesh(meshes, [S0, Sk], DEFAULT_MODE, conformal=conformal)
+        maps = align_for_remesh(meshes, [S0, Sk], args.align, conformal=conformal)
         t_align = time.perf_counter() - t
         t = time.perf_counter()
         marked = align_to_landmarks([F0, Fm], maps, [marks0, perm[marks0]])

@@ -1,6 +1,8 @@
 """Alignment: rigid pre-alignment of real shapes, map alignment that makes maps agree, helpers that
 keep maps fold-free (rotations of maps with triangles below the float spacing, Möbius maps)."""
 
+import functools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -169,18 +171,40 @@ def test_auto_aligns_two_lion_poses_better_than_none(pose, bound):
     assert aligned < bound
 
 
+@functools.lru_cache(maxsize=None)
+def lion_area_maps(pose):
+    """lion_pair(pose) with the area and the conformal maps of both shapes."""
+    lions = lion_pair(pose)
+    meshes = list(lions[:2])
+    return lions, [embed(V, F, method="area") for V, F in meshes], [embed(V, F, method="conformal") for V, F in meshes]
+
+
 def test_area_maps_of_two_lion_poses_take_the_rotation_their_conformal_factors_agree_on(monkeypatch):
     """Area maps of two poses, aligned through their conformal maps: the rotation fitted to the
     conformal partners and then polished so that the conformal factors agree on the area maps
     puts a grid vertex nearer its true place than the fitted rotation alone."""
-    lions = lion_pair(5)
+    lions, maps, conformal = lion_area_maps(5)
     meshes = list(lions[:2])
-    maps = [embed(V, F, method="area") for V, F in meshes]
-    conformal = [embed(V, F, method="conformal") for V, F in meshes]
     polished = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
     monkeypatch.setattr(align, "_polish_rotation", lambda R, ref, shape: R)
     fitted = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
     assert polished < 0.08 < 0.1 < fitted
+
+
+def test_warp_brings_two_lion_poses_closer_and_keeps_their_area_maps_even():
+    """--align warp: after the rotation, the second area map is warped so that the conformal
+    factors agree, then relaxed to equal area again: nearer the true correspondence than auto
+    (pose 3: 7.1 % -> 5.8 %), fold-free, and as even as an area map must be."""
+    from multimorph.sphere.quality import log_area_ratios
+
+    lions, maps, conformal = lion_area_maps(3)
+    meshes = list(lions[:2])
+    auto = align.align_for_remesh(meshes, maps, mode="auto", conformal=conformal)
+    warped = align.align_for_remesh(meshes, maps, mode="warp", conformal=conformal)
+    assert np.array_equal(warped[0], auto[0])
+    assert_fold_free(warped[1], meshes[1][1])
+    assert np.mean(np.abs(log_area_ratios(*meshes[1], warped[1]))) <= 0.05
+    assert correspondence_error(lions, warped) < 0.9 * correspondence_error(lions, auto)
 
 
 def test_area_field_tells_conformal_maps_from_area_maps():
@@ -434,3 +458,24 @@ def test_a_boost_that_folds_beyond_repair_falls_back_to_its_rotation(spot, monke
     out = align._moved_map(S, F, params, "spot")
     R = Rotation.from_rotvec(params[:3]).as_matrix()
     assert _angles(out, align.stable_normalize(S) @ R.T).max() < 1e-6
+
+
+def test_field_warp_undoes_a_smooth_twist_of_a_map_and_never_folds(spot):
+    """Spot's conformal map against itself twisted about the z axis (an angle growing with the
+    height, fold-free): warping the twisted map by spot's own field towards the untwisted one
+    brings the field's values back towards where they were, and every step stays fold-free."""
+    from multimorph.correspond.warp import field_warp
+
+    V, F, S = spot
+    f = align.area_field(V, F, S)[2]
+    angle = 0.15 * S[:, 2]
+    c, s = np.cos(angle), np.sin(angle)
+    twisted = align.stable_normalize(np.stack([c * S[:, 0] - s * S[:, 1], s * S[:, 0] + c * S[:, 1], S[:, 2]], axis=1))
+    assert_fold_free(twisted, F)
+    reference = align._field_reader(F, S, f)
+    warped = field_warp(twisted, F, f, reference)
+    assert_fold_free(warped, F)
+    before = np.mean((reference(twisted) - f) ** 2)
+    after = np.mean((reference(warped) - f) ** 2)
+    assert after < 0.75 * before
+    assert np.median(angles(warped, S)) < 0.75 * np.median(angles(twisted, S))

@@ -10,6 +10,10 @@
    on the area maps themselves. Rigid pre-alignment of posed surfaces turned
    lion poses around (ICP fits them better back to front); this does not.
 
+"warp" is "auto" and then, for area maps aligned through conformal maps, each map but the first
+warped so that the shapes' conformal factors agree on the sphere (`warp.field_warp`) and made
+even again by the area map's relaxation: for poses of one body, past what a rotation reaches.
+
 Without usable fields (a sphere among the shapes), two stages, both on plain arrays:
 
 1. `rigid_align` moves every shape onto the first one (centroid, optional scale, principal axes,
@@ -52,7 +56,7 @@ from .grids import normalize
 from .locate import build_index, locate
 from .parallel import parallel_map
 
-MODES = ("none", "rigid", "auto")
+MODES = ("none", "rigid", "auto", "warp")
 DEFAULT_MODE = "auto"
 ICP_SAMPLES = 3000  # area-uniform surface samples per shape for ICP
 ICP_ITERATIONS = 15
@@ -982,7 +986,7 @@ def _parallel(meshes) -> bool:
     return len(meshes) > 1 and sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
 
 
-def assisted_params(meshes, maps, conformal=None):
+def assisted_params(meshes, maps, conformal=None, return_fields=False):
     """Rotation params (6,) (see `mobius`) per map for maps without a usable area field (area-preserving maps),
     fitted to the correspondence that the shapes' conformal maps give: each shape is embedded
     conformally as well (`sphere.embed`, method "conformal"), those maps are aligned by their area
@@ -994,7 +998,8 @@ def assisted_params(meshes, maps, conformal=None):
     fields, intrinsic) agree on the maps themselves, area by area (`_polish_rotation`; lion poses:
     mean distance from the true correspondence 10.2 % -> 7.4 %). None if the conformal maps cannot
     be made or aligned. conformal: the shapes' conformal maps, if already made (the embedding
-    stage makes them in its worker processes)."""
+    stage makes them in its worker processes). With return_fields, also the N fields (n_i,) of the
+    conformal maps (None where there are no params)."""
     from ..sphere.embed import embed
 
     try:
@@ -1005,10 +1010,10 @@ def assisted_params(meshes, maps, conformal=None):
         conformal = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]), len(meshes), big)
         params, fields = field_params(meshes, conformal, return_fields=True)
         if params is None:
-            return None
+            return (None, None) if return_fields else None
         C = parallel_map(lambda k: transform_map(conformal[k], meshes[k][1], params=params[k]), len(meshes), big)
     except MultimorphError:
-        return None
+        return (None, None) if return_fields else None
     F0 = meshes[0][1]
     index = build_index(C[0], F0)
     rotations = [np.eye(3)]
@@ -1032,7 +1037,8 @@ def assisted_params(meshes, maps, conformal=None):
         k = j + 1
         return _rotvec(_polish_rotation(rotations[k], ref, _field_reader(meshes[k][1], maps[k], fields[k])))
 
-    return [np.zeros(6)] + parallel_map(polished, len(meshes) - 1, big)
+    out = [np.zeros(6)] + parallel_map(polished, len(meshes) - 1, big)
+    return (out, fields) if return_fields else out
 
 
 def align_maps(meshes_aligned, maps, mode: str = DEFAULT_MODE, names=None) -> list[np.ndarray]:
@@ -1067,6 +1073,25 @@ def align_maps(meshes_aligned, maps, mode: str = DEFAULT_MODE, names=None) -> li
                 if i == len(choices) - 1:
                     raise
     return out
+
+
+def _warped(meshes, maps, fields, names):
+    """Every area map but the first warped so that its shape's conformal factor (fields: N arrays
+    (n_i,)) agrees with the first's on the sphere (`warp.field_warp`), then made even again by the
+    area map's relaxation from there; a map whose relaxation fails stays as it was."""
+    from ..sphere.authalic import area_map
+    from .warp import field_warp
+
+    ref = _field_reader(meshes[0][1], maps[0], fields[0])
+
+    def one(j):
+        (V, F), S = meshes[j + 1], maps[j + 1]
+        try:
+            return area_map(V, F, S0=field_warp(S, F, fields[j + 1], ref), name=names[j + 1])
+        except MultimorphError:
+            return S
+
+    return [maps[0]] + parallel_map(one, len(maps) - 1, _parallel(meshes))
 
 
 def _rotvec(R):
@@ -1151,14 +1176,14 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None):
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
     if mode == "none" and landmarks is None:
         return [stable_normalize(S) for S in maps]
-    field = None
-    if mode == "auto" and len(meshes) > 1:
+    field = fields = None
+    if mode in ("auto", "warp") and len(meshes) > 1:
         maps = [stable_normalize(S) for S in maps]
         maps = [condition_map(S, F) for (_, F), S in zip(meshes, maps)]
         if conformal is not None and ASSIST:
             # the maps are known not to be conformal: what is left of an area map's field (an
             # uneven one of a limbed shape has some) says nothing about where its parts are
-            field = assisted_params(meshes, maps, conformal)
+            field, fields = assisted_params(meshes, maps, conformal, return_fields=True)
         else:
             # conformal maps: their area fields align them, intrinsically; no rigid frame to get wrong
             field = field_params(meshes, maps)
@@ -1168,6 +1193,8 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None):
         names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
         out = parallel_map(lambda k: _moved_map(maps[k], meshes[k][1], field[k], names[k]), len(maps),
                            _parallel(meshes))
+        if mode == "warp" and fields is not None:
+            out = _warped(meshes, out, fields, names)
         if landmarks is not None:
             from .landmarks import align_to_landmarks
 
