@@ -182,3 +182,17 @@ def test_rebalance_evens_out_the_area_along_the_axis(power):
     assert after <= before
     if before > authalic.AXIAL_IMBALANCE:
         assert after < 0.8 * before
+
+
+def test_a_start_whose_rebalancing_cannot_be_untangled_is_kept():
+    """lion-01 with its vertices and faces shuffled: no band map of it can be untangled, and the
+    conformal start, moved along its axis by fold-safe steps, leaves 3 faces too thin to untangle;
+    the start as it was is kept and evened out instead of giving up the area map (embed fell back
+    to the conformal map, mean |log area ratio| 7.65)."""
+    from test_align import moved
+
+    V, F = multimorph.read(MESHES / "blendsets" / "sumner-lion-poses" / "lion-01.obj")
+    W, G, _, _ = moved(V, F, 4)
+    S, info = multimorph.embed(W, G, method="area", return_info=True)
+    assert info["fallback"] is None
+    check(W, G, S)

@@ -682,8 +682,12 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         if blend > 0.0:
             # latitudes spaced partly by u (or conformally) leave the shape's thick and thin
             # parts with the wrong shares along the axis, which no local step redistributes
-            # (its steps stop just short of folding faces: untangling lifts those off zero)
-            S = foldfree.untangle(_rebalance(S, F, target, axis), F, name=name)
+            # (its steps stop just short of folding faces: untangling lifts those off zero; where
+            # it cannot, the start stays as it was, which the stretch steps then even out)
+            try:
+                S = foldfree.untangle(_rebalance(S, F, target, axis), F, name=name)
+            except MeshTopologyError:
+                pass
     else:
         S = np.asarray(S0, dtype=np.float64)
         if S.shape != (n, 3) or not np.all(np.isfinite(S)) or np.any(np.linalg.norm(S, axis=1) == 0):
