@@ -942,7 +942,8 @@ def _fallback_rotation(meshes, ref, k, Sc_ref, Sc_k):
 
 def field_params(meshes, maps, return_fields=False):
     """Möbius params (6,) per map, or None when no map has an area field with spread (area-preserving
-    maps); with return_fields, also the N fields (n_i,) (see `area_field`). Each map is centred, and every map rotated so that its field agrees with the reference's
+    maps); with return_fields, also the N fields (n_i,) (see `area_field`). Each map is centred,
+    and every map rotated so that its field agrees with the reference's
     (`_field_rotation`; the reference is the first map with a field, which stays). Decided per
     shape: a round sphere (its conformal field is flat) needs no search, since every rotation fits
     it equally (it is turned consistently with the reference's placement); any other shape without a field is aligned to the reference by the shapes'
