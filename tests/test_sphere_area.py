@@ -56,6 +56,14 @@ def test_a_lion_pose_whose_limbs_the_band_map_squeezes():
     check(V, F, area_map(V, F))
 
 
+def test_a_lion_pose_that_gains_slowly_from_its_conformal_start():
+    """lion-08: no band map of it can be untangled, and from its conformal start the stretch steps
+    gain 1-3 % an iteration; stopping after three such iterations left 0.164. Far from the goal
+    (above 0.1) only steps gaining under 1 % count as stalled."""
+    V, F = multimorph.read(MESHES / "blendsets" / "sumner-lion-poses" / "lion-08.obj")
+    check(V, F, area_map(V, F))
+
+
 def test_elongated_ellipsoid():
     V, F = ellipsoid((1.0, 1.0, 30.0))
     check(V, F, area_map(V, F))

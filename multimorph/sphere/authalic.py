@@ -61,6 +61,11 @@ REBALANCE_STEPS = 60
 AXIAL_IMBALANCE = 0.3
 # a stretch step aims at face areas at most this far (mean |log ratio|) from the current ones
 STEP_REACH = 0.6
+# an iteration that leaves more than this share of its start's distortion counts as stalled
+# (three in a row end the stretch steps); while the distortion is above FAR, SLOW_GAIN instead
+STALL_GAIN = 0.97
+SLOW_GAIN = 0.99
+FAR = 0.1
 
 
 # ---------------------------------------------------------------- small geometry helpers
@@ -745,13 +750,15 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
             d = float(np.mean(ratio))
             if d <= tol:
                 break
-        if d > 0.97 * d_start and d > tol:
+        if d > STALL_GAIN * d_start and d > tol:
             # the stretch steps stall where slivers block them; relaxing every vertex clears
             # them (and the checkerboard), after which the steps pay again
             for _ in range(UNBLOCK_SWEEPS):
                 S = _relax(S, F, target, color, np.ones(n, dtype=bool))
             d = _distortion(S, F, target)
-        stalled = stalled + 1 if d > 0.97 * d_start else 0
+        # far from the goal a slow gain still pays (lion-08 from its conformal start: 1-3 % an
+        # iteration); near it, three such iterations in a row end the steps
+        stalled = stalled + 1 if d > (SLOW_GAIN if d > FAR else STALL_GAIN) * d_start else 0
         advance(d)
     # what the stretch steps leave is mostly a checkerboard between neighbouring faces, which
     # they hardly see; vertex-by-vertex relaxation removes it. Where sweeps stop paying (the thin
