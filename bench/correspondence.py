@@ -7,7 +7,7 @@ where it should land there. Pose k is first made unrelated: its vertices and fac
 and it is moved by a random rotation and translation, so nothing but its shape is shared. Each
 pose is embedded alone (multimorph.sphere.embed.embed, default method; conformally too, as
 make_compatible does for maps of another method), the maps are aligned (align_for_remesh,
---align auto), remeshed at ico:5, and the distance |P_k[g] - truth| is
+--align auto unless given), remeshed at ico:5, and the distance |P_k[g] - truth| is
 reported relative to pose k's bounding-box diagonal (in its original position): mean and 95th
 percentile over the grid vertices, without landmarks and with 8 landmarks (farthest-point
 samples of pose 0, the same vertices on pose k). Goals (issue 4): mean <= 6 % without landmarks,
@@ -150,10 +150,11 @@ def main():
         marked = align_to_landmarks([F0, Fm], maps, [marks0, perm[marks0]])
         t_marks = time.perf_counter() - t
         out = []
-        for m in (maps, marked, oracle(S0, F0, Sk, Fm, perm)):
+        # the surface measure for the two alignments, not for the oracle
+        for m, surface in ((maps, True), (marked, True), (oracle(S0, F0, Sk, Fm, perm), False)):
             ms, _ = remesh(meshes, m, grid=args.grid, samples=0)
             out.append(errors(ms.P[0], ms.P[1], V0, F0, Vk, motion, diag))
-            if len(out) < 4:
+            if surface:
                 out.append(surface_errors(ms.P[0], ms.P[1], ms.F, V0, F0, Vk, motion, diag))
         rows.append(out)
         e0, s0, e1, s1, e2 = out
