@@ -218,7 +218,9 @@ def _add_set_options(p, correspond=True):
     p.add_argument("--max-error", type=float, default=None, metavar="E",
                    help="refine the grid until every shape is within E of the bounding-box diagonal")
     p.add_argument("--max-vertices", type=int, default=None, metavar="N", help="stop refining at N vertices")
-    p.add_argument("--align", choices=list(MODES), default=DEFAULT_MODE, help=f"map alignment (default {DEFAULT_MODE})")
+    p.add_argument("--align", choices=list(MODES), default=DEFAULT_MODE,
+                   help=f"map alignment (default {DEFAULT_MODE}; warp: for poses of one body, also warps the area maps "
+                        "so that the shapes' conformal factors agree, a few seconds more per shape)")
     p.add_argument("--landmarks", default=None, metavar="FILE", help="JSON file of corresponding vertex indices per mesh")
     p.add_argument("--strategy", choices=["pairs", "incremental"], default=None, help="merge strategy (default pairs)")
     p.add_argument("--embed-method", choices=list(METHODS), default=DEFAULT_METHOD,
