@@ -17,6 +17,7 @@ from multimorph.mesh.distance import (
     max_distance,
     point_mesh_distance,
     sample_surface,
+    spatial_order,
     vertex_max_and_samples,
 )
 from multimorph.mesh.io import read
@@ -231,3 +232,26 @@ def test_vertex_max_and_samples_match_directed_distances(spot):
     full, _, _ = directed_distances(V, F, W, G, samples=500)
     top, area = vertex_max_and_samples(V, F, W, G, full[: len(V)] * 1.5, samples=500)
     assert top == full[: len(V)].max() and np.array_equal(area, full[len(V):])
+
+
+def test_spatial_order_is_a_permutation_along_a_curve():
+    rng = np.random.default_rng(2)
+    points = rng.random((5000, 3)) * [3.0, 1.0, 0.01]
+    order = spatial_order(points)
+    assert np.array_equal(np.sort(order), np.arange(len(points)))
+    # consecutive points along the Z-order curve are close: far closer than in the random order
+    step = np.linalg.norm(np.diff(points[order], axis=0), axis=1).mean()
+    assert step < 0.1 * np.linalg.norm(np.diff(points, axis=0), axis=1).mean()
+    assert len(spatial_order(np.zeros((0, 3)))) == 0
+    assert np.array_equal(np.sort(spatial_order(np.array([[np.nan, 0, 0], [np.inf, 1, 1], [0, 0, 0]]))), [0, 1, 2])
+
+
+def test_distances_do_not_depend_on_the_order_of_the_points(spot):
+    """Each point's answer is its own: the Z-order of the queries changes no bit of it."""
+    V, F = spot
+    rng = np.random.default_rng(5)
+    points = sample_surface(V, F, 3000, seed=3) + 0.003 * rng.normal(size=(3000, 3))
+    d, q, f = point_mesh_distance(points, V, F, return_closest=True)
+    perm = rng.permutation(len(points))
+    d2, q2, f2 = point_mesh_distance(points[perm], V, F, return_closest=True)
+    assert np.array_equal(d2, d[perm]) and np.array_equal(q2, q[perm]) and np.array_equal(f2, f[perm])

@@ -5,10 +5,13 @@ each candidate is Ericson's region test ("Real-Time Collision Detection", 2005, 
 vectorized. The tree holds the centroids of small pieces of the triangles: a triangle much larger
 than the typical one is cut (virtually, by regular s x s subdivision) into s**2 pieces, so that
 every point of a triangle lies within rho <= R of one of its pieces' centroids, R one radius for
-the whole mesh. A point's nearest pieces give an upper bound u of its distance (their triangles'
-distances); then every triangle with a piece centroid closer than u + rho is tested, found for all
-points at once by one fixed-radius search between two KD-trees per group of similar u. Nothing
-loops over points or triangles in Python.
+the whole mesh. Each piece is lifted to 4-d at height sqrt(R^2 - rho^2), so that the nearest
+pieces in 4-d are those whose balls come closest to holding the query point (power distance), and
+a point's nearest few prove its answer for most points near the surface; the others get every
+triangle with a piece centroid closer than u + rho tested (u an upper bound of the distance),
+found for all points at once by one fixed-radius search between two KD-trees per group of
+similar u. Queries run in Z-order, which keeps the tree in cache. Nothing loops over points or
+triangles in Python.
 """
 
 from __future__ import annotations
@@ -16,14 +19,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-FIRST_CANDIDATES = 2
-NEIGHBOURS = 16  # nearest pieces per point searched at once; points whose answer lies farther go to `_within`
+NEIGHBOURS = 8  # nearest pieces (in 4-d) per point searched at once; points whose answer lies farther go to `_within`
 WORKERS = 1  # KD-tree query threads
 CHUNK = 32768  # points per batch, to bound memory
 BLOCK = 8192  # point-triangle pairs per vectorized step
 MAX_PAIRS = 1 << 22  # point-piece pairs per fixed-radius search, to bound memory
-PIECES_PER_FACE = 6  # the tree holds at most this many pieces per triangle on average
-QUANTILE = 0.5  # R starts at this quantile of the triangles' radii
+PIECES_PER_FACE = 3  # the tree holds at most this many pieces per triangle on average
+QUANTILE = 0.9  # R starts at this quantile of the triangles' radii
 
 
 def _dot(u, v):
@@ -128,7 +130,7 @@ def _pattern(s):
 
 
 class _Search:
-    """Triangle data and the KD-tree over the centroids of their pieces."""
+    """Triangle data and the KD-tree over the centroids of their pieces, lifted to 4-d."""
 
     def __init__(self, V, F):
         a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
@@ -151,11 +153,17 @@ class _Search:
                 (a[faces, None] + vw[None, :, :1] * ab[faces, None] + vw[None, :, 1:] * ac[faces, None]).reshape(-1, 3)
             )
         self.owner = np.concatenate(owner)
+        self.centre = np.concatenate(points)
         # every point of a triangle is within rho of one of its pieces' centroids
         self.rho = ((radius / pieces) * (1 + 1e-9))[self.owner]
         self.radius = float(self.rho.max())
+        # a piece sits at height sqrt(R^2 - rho^2) over its centroid, a point p at (p, 0): their
+        # 4-d distance D has D^2 - R^2 = |p - c|^2 - rho^2 (the power distance), so the nearest
+        # pieces in 4-d are those whose balls come closest to holding p, and D - R <= |p - c| - rho
+        # bounds the distance to the piece's triangle from below as in 3-d
+        lift = np.sqrt(np.maximum(self.radius**2 - self.rho**2, 0.0))
         # unbalanced: half the build time, queries as fast
-        self.tree = cKDTree(np.concatenate(points), balanced_tree=False)
+        self.tree = cKDTree(np.concatenate([self.centre, lift[:, None]], axis=1), balanced_tree=False)
 
     def exact(self, p, faces):
         q = np.empty_like(p)
@@ -164,25 +172,14 @@ class _Search:
             q[s : s + BLOCK] = _closest_pairs(p[s : s + BLOCK], self.T, self.degenerate, faces[s : s + BLOCK])
         return np.sqrt(((q - p) ** 2).sum(axis=1)), q
 
+    def lower(self, p, pieces):
+        """Lower bounds |p - c| - rho (k,) of the distances of points p (k, 3) to the triangles of
+        `pieces` (k,)."""
+        return np.sqrt(((p - self.centre[pieces]) ** 2).sum(axis=-1)) - self.rho[pieces]
 
-def _nearest_candidates(search, p):
-    """Upper bounds from the triangles of each point's nearest pieces: distance (r,), closest
-    point (r, 3), face (r,), and proven (r,) where no other triangle can be closer."""
-    k = min(FIRST_CANDIDATES, len(search.owner))
-    dc, cand = search.tree.query(p, k=k)
-    dc, cand = dc.reshape(len(p), k), cand.reshape(len(p), k)
-    face = search.owner[cand]
-    d, q = search.exact(np.repeat(p, k, axis=0), face.ravel())
-    d = d.reshape(len(p), k)
-    j = d.argmin(axis=1)
-    r = np.arange(len(p))
-    best = d[r, j]
-    if k == len(search.owner):
-        proven = np.ones(len(p), dtype=bool)
-    else:
-        # any triangle not among the candidates has all its pieces at least dc[:, -1] away
-        proven = best <= dc[:, -1] - search.radius
-    return best, q.reshape(len(p), k, 3)[r, j], face[r, j], proven
+
+def _lifted(p):
+    return np.concatenate([p, np.zeros((len(p), 1))], axis=1)
 
 
 def _within(search, p, bound):
@@ -201,12 +198,13 @@ def _within(search, p, bound):
         parts = 1
         if lv >= 2:
             # points far from a fine mesh reach many pieces: split their group to bound memory
-            parts = -(-int(cKDTree(p[ids]).count_neighbors(search.tree, reach)) // MAX_PAIRS)
+            parts = -(-int(cKDTree(_lifted(p[ids])).count_neighbors(search.tree, reach)) // MAX_PAIRS)
         groups += [(part, reach) for part in np.array_split(ids, max(1, parts))]
     for ids, reach in groups:
-        pairs = cKDTree(p[ids]).sparse_distance_matrix(search.tree, reach, output_type="ndarray")
-        i, j, dist = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64), pairs["v"]
-        keep = dist - search.rho[j] <= best[ids[i]]
+        # every piece with |p - c| - rho <= bound has 4-d distance <= bound + R
+        pairs = cKDTree(_lifted(p[ids])).sparse_distance_matrix(search.tree, reach, output_type="ndarray")
+        i, j = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+        keep = search.lower(p[ids[i]], j) <= best[ids[i]]
         i, f = i[keep], search.owner[j[keep]]
         key = np.unique(i * len(search.T[0]) + f)
         i, f = key // len(search.T[0]), key % len(search.T[0])
@@ -228,28 +226,33 @@ def _within(search, p, bound):
 
 def _fixed_candidates(search, p):
     """Exact distance (r,), closest point (r, 3), face (r,) and proven (r,) for points p (r, 3)
-    from their NEIGHBOURS nearest pieces alone: the first FIRST_CANDIDATES give an upper bound u, then
-    every one of the others whose triangle could be closer (centroid distance - rho <= u) is
-    tested. Proven where the farthest of them is beyond u + R, so that no piece outside the list
-    can hold a closer point; the rest need `_within`."""
+    from their NEIGHBOURS nearest pieces (in 4-d) alone: the first gives an upper bound u, then
+    every other triangle of the list that could be closer (|p - c| - rho <= u) is tested, once.
+    Proven where the farthest of them has D - R >= the distance found, so that no piece outside
+    the list can hold a closer point; the rest need `_within`."""
     k = min(NEIGHBOURS, len(search.owner))
-    c = min(FIRST_CANDIDATES, k)
-    r = np.arange(len(p))
-    dc, cand = search.tree.query(p, k=k, workers=WORKERS)
+    dc, cand = search.tree.query(_lifted(p), k=k, workers=WORKERS)
     dc, cand = dc.reshape(len(p), k), cand.reshape(len(p), k)
     face = search.owner[cand]
-    d = np.full((len(p), k), np.inf)
-    q = np.zeros((len(p), k, 3))
-    dc0, qc = search.exact(np.repeat(p, c, axis=0), face[:, :c].ravel())
-    d[:, :c], q[:, :c] = dc0.reshape(len(p), c), qc.reshape(len(p), c, 3)
-    bound = d[:, :c].min(axis=1)
-    i, j = np.nonzero(dc[:, c:] - search.rho[cand[:, c:]] <= bound[:, None])
-    j = j + c
-    if i.size:
-        d[i, j], q[i, j] = search.exact(p[i], face[i, j])
-    best = d.argmin(axis=1)
-    proven = d[r, best] <= dc[:, -1] - search.radius if k < len(search.owner) else np.ones(len(p), dtype=bool)
-    return d[r, best], q[r, best], face[r, best], proven
+    best, closest = search.exact(p, face[:, 0])
+    near = face[:, 0].copy()
+    if k > 1:
+        rest = face[:, 1:]
+        test = search.lower(p[:, None, :], cand[:, 1:]) <= best[:, None]
+        # a triangle met again further down the list is not tested again
+        earlier = np.tril(np.ones((k, k), dtype=bool), -1)[1:]
+        test &= ~((rest[:, :, None] == face[:, None, :]) & earlier).any(axis=2)
+        i, j = np.nonzero(test)
+        if i.size:
+            d = np.full(rest.shape, np.inf)
+            d[i, j], q = search.exact(p[i], rest[i, j])
+            pos = np.full(rest.shape, -1)
+            pos[i, j] = np.arange(len(i))
+            jb = d.argmin(axis=1)
+            o = np.flatnonzero(d[np.arange(len(p)), jb] < best)  # ties keep the earlier piece's
+            best[o], closest[o], near[o] = d[o, jb[o]], q[pos[o, jb[o]]], rest[o, jb[o]]
+    proven = best <= dc[:, -1] - search.radius if k < len(search.owner) else np.ones(len(p), dtype=bool)
+    return best, closest, near, proven
 
 
 def point_mesh_distance(points, V, F, return_closest: bool = False):
@@ -292,18 +295,42 @@ def vertex_max_and_samples(Va, Fa, Vb, Fb, upper, samples: int = 20000, seed: in
 
 def _distances(search, p):
     """Exact distance (k,), closest point (k, 3) and face (k,) of points p (k, 3) on the mesh of `search`."""
+    order = spatial_order(p)
     d = np.empty(len(p))
     q = np.empty((len(p), 3))
     f = np.empty(len(p), dtype=np.int64)
     for s in range(0, len(p), CHUNK):
-        sl = slice(s, s + CHUNK)
-        d[sl], q[sl], f[sl], proven = _fixed_candidates(search, p[sl])
-        rest = np.flatnonzero(~proven) + s
+        ids = order[s : s + CHUNK]
+        d[ids], q[ids], f[ids], proven = _fixed_candidates(search, p[ids])
+        rest = ids[~proven]
         if rest.size:
             d2, q2, f2 = _within(search, p[rest], d[rest])
             found = f2 >= 0
             d[rest[found]], q[rest[found]], f[rest[found]] = d2[found], q2[found], f2[found]
     return d, q, f
+
+
+def spatial_order(points) -> np.ndarray:
+    """A permutation (k,) of the points (k, 3) along a Z-order (Morton) curve through a 1024^3
+    grid over their bounding box. KD-tree queries made in this order find the tree's nodes still
+    in cache: about twice as fast as in a random order (area samples are in one)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo = points.min(axis=0)
+    size = float((points.max(axis=0) - lo).max())
+    with np.errstate(invalid="ignore", over="ignore"):
+        cell = np.nan_to_num((points - lo) * (1023.0 / size if 0 < size < np.inf else 0.0)).clip(0, 1023)
+    code = np.zeros(len(points), dtype=np.int64)
+    for axis in range(3):
+        # spread the 10 bits of the cell index to every third bit
+        x = cell[:, axis].astype(np.int64)
+        x = (x | (x << 16)) & 0x30000FF
+        x = (x | (x << 8)) & 0x300F00F
+        x = (x | (x << 4)) & 0x30C30C3
+        x = (x | (x << 2)) & 0x9249249
+        code |= x << axis
+    return np.argsort(code, kind="stable")
 
 
 def sample_surface(V, F, count: int, seed: int = 0, return_faces: bool = False):
