@@ -472,7 +472,7 @@ def test_field_warp_undoes_a_smooth_twist_of_a_map_and_never_folds(spot):
     c, s = np.cos(angle), np.sin(angle)
     twisted = align.stable_normalize(np.stack([c * S[:, 0] - s * S[:, 1], s * S[:, 0] + c * S[:, 1], S[:, 2]], axis=1))
     assert_fold_free(twisted, F)
-    reference = align._field_reader(F, S, f)
+    reference = align._FieldReader(F, S, f)
     warped = field_warp(twisted, F, f, reference)
     assert_fold_free(warped, F)
     before = np.mean((reference(twisted) - f) ** 2)

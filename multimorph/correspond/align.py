@@ -53,7 +53,7 @@ from scipy.spatial.transform import Rotation
 from ..mesh.laplacian import adjacency
 from ..errors import MultimorphError
 from .grids import normalize
-from .locate import build_index, locate
+from .locate import barycentric, build_index, locate
 from .parallel import parallel_map
 
 MODES = ("none", "rigid", "auto", "warp")
@@ -114,6 +114,7 @@ FIELD_TABLE = (256, 512)  # latitude x longitude cells of the table the search r
 FIELD_PICK_LEVEL = 4  # the grid (2562 points) that picks among the locally refined rotations
 FIELD_SMOOTHING = 10  # halving steps towards the ring average
 FIELD_POLISH_NFEV = 30
+POLISH_STEP = 1e-4  # radians, the rotation's central differences on fixed triangles: far below the vertex spacing
 ASSIST = True  # maps without an area field are aligned through the shapes' conformal maps
 ASSIST_POINTS = 4000  # vertices per shape whose conformal partners fit its map
 FIELD_FIT_POINTS = 4000
@@ -887,31 +888,54 @@ def _field_rotation(ref, shape):
     return Rs[int(np.argmin(rank(Rs, FIELD_PICK_LEVEL)))]
 
 
-def _field_reader(F, S, f):
-    """read(points (k, 3)) -> the field f (n,) interpolated linearly in the triangles of the map
-    S (n, 3), F (m, 3) that hold the points, (k,)."""
-    index = build_index(S, F)
+class _FieldReader:
+    """A field f (n,) of the map S (n, 3), F (m, 3), interpolated linearly in the map's triangles:
+    reader(points (k, 3)) -> values (k,); `faces` and `at` split that into the search for the
+    triangles holding the points and the reading of given triangles' linear pieces (extended past
+    their edges), which a derivative by nearby points can reuse."""
 
-    def read(points):
-        face, bary = locate(S, F, points, index=index)
-        return np.einsum("kj,kj->k", bary, f[F[face]])
+    def __init__(self, F, S, f):
+        self.index = build_index(S, F)
+        self.S, self.F, self.f = S, F, f
 
-    return read
+    def faces(self, points) -> np.ndarray:
+        return locate(self.S, self.F, points, index=self.index)[0]
+
+    def at(self, face, points) -> np.ndarray:
+        bary = barycentric(self.index, face, normalize(points))
+        return np.einsum("kj,kj->k", bary, self.f[self.F[face]])
+
+    def __call__(self, points) -> np.ndarray:
+        face, bary = locate(self.S, self.F, points, index=self.index)
+        return np.einsum("kj,kj->k", bary, self.f[self.F[face]])
 
 
 def _polish_rotation(R, ref, shape):
     """R refined by least squares on the fields interpolated linearly in the maps' triangles
     (nearest-vertex reads leave plateaus as wide as the vertex spacing): exact for two copies of a
-    map. ref, shape: `_field_reader`s of the two maps' fields (the reference's can serve many)."""
+    map. ref, shape: `_FieldReader`s of the two maps' fields (the reference's can serve many).
+    The Jacobian reads the triangles found for the residual (their linear pieces), so each
+    iteration searches the map once, where differences of searched reads took four searches."""
     from scipy.optimize import least_squares
 
     from .grids import icosphere
 
     G = icosphere(FIELD_FINE_LEVEL)[0]
-    g0, read = ref(G), shape
-    x0 = Rotation.from_matrix(R).as_rotvec()
-    x = least_squares(lambda x: read(G @ Rotation.from_rotvec(x).as_matrix()) - g0, x0, diff_step=1e-4,
-                      max_nfev=FIELD_POLISH_NFEV).x
+    g0 = ref(G)
+    points = lambda x: G @ Rotation.from_rotvec(x).as_matrix()  # noqa: E731
+    found = {}
+
+    def residual(x):
+        found["x"], found["face"] = x.copy(), shape.faces(points(x))
+        return shape.at(found["face"], points(x)) - g0
+
+    def jacobian(x):
+        face = found["face"] if np.array_equal(found.get("x"), x) else shape.faces(points(x))
+        step = np.eye(3) * POLISH_STEP
+        return np.stack([(shape.at(face, points(x + e)) - shape.at(face, points(x - e))) / (2 * POLISH_STEP)
+                         for e in step], axis=1)
+
+    x = least_squares(residual, Rotation.from_matrix(R).as_rotvec(), jac=jacobian, max_nfev=FIELD_POLISH_NFEV).x
     return Rotation.from_rotvec(x).as_matrix()
 
 
@@ -957,7 +981,7 @@ def field_params(meshes, maps, return_fields=False):
     ref = usable.index(True)
     round_ = [not u and is_round(V, w) for (V, _), u, (w, _, _) in zip(meshes, usable, fields)]
     ref_field = (meshes[ref][1], fields[ref][1], fields[ref][2])
-    ref_read = _field_reader(*ref_field)
+    ref_read = _FieldReader(*ref_field)
 
     def params(k):
         (V, F), S, (_, Sc, f) = meshes[k], maps[k], fields[k]
@@ -970,7 +994,7 @@ def field_params(meshes, maps, return_fields=False):
             R = direction_rotation(*meshes[ref], fields[ref][1]).T @ direction_rotation(V, F, Sc)
             target = normalize(Sc @ R.T)
         elif usable[k]:
-            R = _polish_rotation(_field_rotation(ref_field[1:], (Sc, f)), ref_read, _field_reader(F, Sc, f))
+            R = _polish_rotation(_field_rotation(ref_field[1:], (Sc, f)), ref_read, _FieldReader(F, Sc, f))
             target = normalize(Sc @ R.T)
         else:
             target = normalize(Sc @ _fallback_rotation(meshes, ref, k, fields[ref][1], Sc).T)
@@ -1032,11 +1056,11 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False):
             res = np.linalg.norm(A @ R.T - B, axis=1)
             use = res <= TRIM * np.median(res) + 1e-300
         rotations.append(R)
-    ref = _field_reader(F0, maps[0], fields[0])
+    ref = _FieldReader(F0, maps[0], fields[0])
 
     def polished(j):
         k = j + 1
-        return _rotvec(_polish_rotation(rotations[k], ref, _field_reader(meshes[k][1], maps[k], fields[k])))
+        return _rotvec(_polish_rotation(rotations[k], ref, _FieldReader(meshes[k][1], maps[k], fields[k])))
 
     out = [np.zeros(6)] + parallel_map(polished, len(meshes) - 1, big)
     return (out, fields) if return_fields else out
@@ -1083,7 +1107,7 @@ def _warped(meshes, maps, fields, names):
     from ..sphere.authalic import area_map
     from .warp import field_warp
 
-    ref = _field_reader(meshes[0][1], maps[0], fields[0])
+    ref = _FieldReader(meshes[0][1], maps[0], fields[0])
 
     def one(j):
         (V, F), S = meshes[j + 1], maps[j + 1]

@@ -31,7 +31,7 @@ GRADIENT_STEP = 2e-3  # radians, for the reference field's gradient by central d
 def field_warp(S, F, f, reference, steps: int = WARP_STEPS) -> np.ndarray:
     """The fold-free map S (n, 3) of F (m, 3) warped so that its field f (n,) (per vertex) agrees
     with `reference`, a function of sphere points (k, 3) -> the reference field there (k,) (e.g.
-    `align._field_reader`). Returns the warped map (n, 3), fold-free."""
+    `align._FieldReader`). Returns the warped map (n, 3), fold-free."""
     S = np.asarray(S, dtype=np.float64).copy()
     A = adjacency(F, len(S))
     deg = np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1.0)[:, None]
