@@ -89,6 +89,70 @@ def test_open_mesh_and_unreferenced_vertex_are_refused():
         multimorph.embed(np.where(np.arange(len(V))[:, None] == 3, np.nan, V), F)
 
 
+def _glued(k):
+    """Two icospheres sharing their vertices 0..k-1: one piece through vertices, k pinched vertices,
+    V - E + F = 4 - k (2 when they share two, as for a sphere)."""
+    V, F = samples.icosphere(1)
+    n = len(V)
+    second = np.concatenate([np.arange(k), n + np.arange(n - k)])
+    return np.vstack([V, V[k:] + 3.0]), np.vstack([F, second[F]])
+
+
+def _sphere_and_torus():
+    """An icosphere beside a torus: V - E + F = 2 + 0, in two pieces."""
+    V, F = samples.icosphere(1)
+    k, t = 8, 6
+    i, j = np.meshgrid(np.arange(k), np.arange(t), indexing="ij")
+    u, v = 2 * np.pi * i.ravel() / k, 2 * np.pi * j.ravel() / t
+    T = np.stack([(2 + 0.5 * np.cos(v)) * np.cos(u), (2 + 0.5 * np.cos(v)) * np.sin(u), 0.5 * np.sin(v)], 1)
+    q = lambda a, b: (a % k) * t + (b % t)  # noqa: E731
+    a, b = i.ravel(), j.ravel()
+    G = np.concatenate([np.stack([q(a, b), q(a + 1, b), q(a + 1, b + 1)], 1),
+                        np.stack([q(a, b), q(a + 1, b + 1), q(a, b + 1)], 1)])
+    return np.vstack([V, T + 9.0]), np.vstack([F, G + len(V)])
+
+
+def _topologies():
+    """(name, V, F, usable) for meshes that are closed genus-0 surfaces or nearly."""
+    V, F = samples.icosphere(1)
+    flipped = F.copy()
+    flipped[5] = flipped[5, ::-1]
+    collapsed = F.copy()
+    collapsed[0, 1] = collapsed[0, 0]
+    yield "icosphere", V, F, True
+    yield "open", V, F[1:], False
+    yield "flipped face", V, flipped, False
+    yield "collapsed face", V, collapsed, False
+    yield "duplicate face", V, np.vstack([F, F[:1]]), False
+    yield "two copies", np.vstack([V, V + 3]), np.vstack([F, F + len(V)]), False
+    for k in (1, 2, 3):
+        yield f"glued at {k}", *_glued(k), False
+    yield "sphere and torus", *_sphere_and_torus(), False
+    for path in BAD:
+        yield path.name, *multimorph.read(path), False
+    for path in sorted((MESHES / "genus0").iterdir()):
+        yield path.name, *multimorph.read(path), True
+
+
+TOPOLOGIES = list(_topologies())
+
+
+@pytest.mark.parametrize("name, V, F, usable", TOPOLOGIES, ids=[t[0] for t in TOPOLOGIES])
+def test_the_quick_sphere_test_agrees_with_the_full_report(name, V, F, usable):
+    """embed's input check accepts by `topology.is_sphere` (Euler characteristic and connectivity
+    across edges, no fan counting) exactly the meshes the full report calls usable, and refuses the
+    rest with the full report's message. Two spheres sharing two vertices have V - E + F = 2, and a
+    sphere beside a torus too."""
+    from multimorph.mesh.check import inspect
+    from multimorph.mesh.topology import is_sphere
+
+    assert inspect(V, F)["usable"] == usable
+    assert is_sphere(F) == usable
+    if not usable:
+        with pytest.raises(MeshTopologyError, match=f"^{name}: "):
+            E._require_mesh(V, F, name)
+
+
 def test_inside_out_mesh_still_gets_a_positively_oriented_map():
     V, F = samples.icosphere(2)
     F = F[:, ::-1].copy()

@@ -251,6 +251,8 @@ def require_sphere_topology(V, F, name="mesh") -> None:
     """Raise MeshTopologyError (one line naming `name`, the defect and what to do) unless V (n, 3),
     F (m, 3) is a closed, manifold, consistently oriented, connected genus-0 mesh."""
     F = np.asarray(F, dtype=np.int64)
+    if topology.is_sphere(F):  # the usual case, decided without the full report
+        return
     top = _topology(F, len(V))
     others = []
     if top["components"] > 1:

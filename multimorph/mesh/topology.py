@@ -177,6 +177,34 @@ def is_oriented(F, table: EdgeTable | None = None) -> bool:
     return not bool((Fr[a] == Fr[b]).any())
 
 
+def is_sphere(F) -> bool:
+    """True when the faces F (m, 3) form a closed, consistently oriented, connected genus-0 surface:
+    every edge in exactly two faces, crossed once each way, the faces connected across edges, and
+    V - E + F = 2 over the referenced vertices. Such a mesh has no pinched vertex: splitting each
+    vertex into one per fan adds (fans - 1) to V and gives a closed surface whose Euler
+    characteristic is at most 2, so the sum of (fans - 1) is 0. Far cheaper than counting fans
+    (one sort of the half-edges, no edge table)."""
+    F = np.asarray(F, dtype=np.int64)
+    m = len(F)
+    if m == 0:
+        return False
+    n = int(F.max()) + 1
+    tail, head = F.ravel(), np.roll(F, -1, axis=1).ravel()
+    # twice the edge's key plus the direction: sorted, every edge must show as exactly 2e, 2e + 1
+    # (a collapsed edge u -> u has no second direction)
+    key = (np.minimum(tail, head) * n + np.maximum(tail, head)) * 2 + (tail > head)
+    order = np.argsort(key)
+    first, second = key[order[0::2]], key[order[1::2]]
+    if (first & 1).any() or not np.array_equal(second, first + 1):
+        return False
+    used = np.zeros(n, dtype=bool)
+    used[tail] = True
+    if int(used.sum()) - len(first) + m != 2:
+        return False
+    g = sp.coo_matrix((np.ones(len(first), dtype=np.int8), (order[0::2] // 3, order[1::2] // 3)), shape=(m, m))
+    return int(_components(g)[0]) == 1
+
+
 def orientation_classes(F, table: EdgeTable | None = None):
     """Split each piece (across two-face edges) into the faces that agree with its first face and
     those that do not.
