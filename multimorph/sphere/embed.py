@@ -72,10 +72,11 @@ def check_map(S, F) -> str | None:
         return "no map"
     if not np.isfinite(S).all():
         return "non-finite positions"
-    k = quality.folds(S, F)
+    det = quality.orientation(S, F)
+    k = int(np.count_nonzero(det <= 0.0))  # quality.folds, with det kept for the solid angles
     if k:
         return f"{k} folded faces"
-    err = quality.coverage_error(S, F)
+    err = quality.coverage_error(S, F, det)
     if not err <= COVERAGE_TOLERANCE:
         return f"solid angles sum to 4π·{1 + err:.9g}"
     return None

@@ -15,17 +15,24 @@ import numpy as np
 from ..mesh.measure import face_areas
 
 
+def corners(X, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The corners X[F[:, 0]], X[F[:, 1]], X[F[:, 2]] of every face, each (m, 3) (np.take gathers
+    rows several times faster than fancy indexing)."""
+    return tuple(np.take(X, F[:, k], axis=0) for k in range(3))
+
+
 def orientation(S, F) -> np.ndarray:
     """det[a, b, c] per face, (m,): positive where the spherical triangle is counter-clockwise
     seen from outside (as a · ((b − a) × (c − a)), see the module docstring)."""
-    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
+    a, b, c = corners(S, F)
     return np.einsum("ij,ij->i", a, np.cross(b - a, c - a))
 
 
-def solid_angles(S, F) -> np.ndarray:
-    """Signed solid angle of every spherical triangle, (m,), in steradians."""
-    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    num = np.einsum("ij,ij->i", a, np.cross(b - a, c - a))
+def solid_angles(S, F, det=None) -> np.ndarray:
+    """Signed solid angle of every spherical triangle, (m,), in steradians. det (m,), optional:
+    `orientation(S, F)`, if already computed."""
+    a, b, c = corners(S, F)
+    num = np.einsum("ij,ij->i", a, np.cross(b - a, c - a)) if det is None else det
     den = 1.0 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
     return 2.0 * np.arctan2(num, den)
 
@@ -35,10 +42,10 @@ def folds(S, F) -> int:
     return int(np.count_nonzero(orientation(S, F) <= 0.0))
 
 
-def coverage_error(S, F) -> float:
+def coverage_error(S, F, det=None) -> float:
     """Relative error of the summed signed solid angles against 4π; 0 when the faces cover the
-    sphere exactly once."""
-    return float(abs(solid_angles(S, F).sum() - 4.0 * np.pi) / (4.0 * np.pi))
+    sphere exactly once. det (m,), optional: `orientation(S, F)`, if already computed."""
+    return float(abs(solid_angles(S, F, det).sum() - 4.0 * np.pi) / (4.0 * np.pi))
 
 
 def log_area_ratios(V, F, S) -> np.ndarray:
@@ -58,9 +65,10 @@ def area_distortion(V, F, S) -> float:
 def _corner_angles(X, F):
     """Interior angles (m, 3) of the flat triangles X[F], in radians."""
     angles = np.empty(F.shape, dtype=np.float64)
+    P = corners(X, F)
     for k in range(3):
-        u = X[F[:, (k + 1) % 3]] - X[F[:, k]]
-        v = X[F[:, (k + 2) % 3]] - X[F[:, k]]
+        u = P[(k + 1) % 3] - P[k]
+        v = P[(k + 2) % 3] - P[k]
         angles[:, k] = np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
     return angles
 
