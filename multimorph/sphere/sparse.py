@@ -23,13 +23,22 @@ ND_MIN_SIZE = 40_000
 ND_LEAF = 8
 
 
+def _distinct(v, owner) -> np.ndarray:
+    """The distinct values of v (k,) (vertex indices), each once; owner (n,) is scratch space.
+    Whichever position's write wins for a repeated value, exactly one position reads itself back."""
+    at = np.arange(len(v))
+    owner[v] = at
+    return v[owner[v] == at]
+
+
 def nested_dissection(X, F, leaf: int = ND_LEAF) -> np.ndarray:
     """Nested-dissection order (n,) of the vertices of a mesh: X (n, 3) positions, F (m, 3) faces.
 
     Each level splits every part larger than `leaf` by the plane through its centroid normal to its
     axis of largest variance; the vertices of the smaller side of the cut (those with a neighbour
     across it) form the separator, numbered after both halves. Keys of base-3 digits (0 left,
-    1 right, 2 separator), padded with 0s once a vertex stops, sort into that order."""
+    1 right, 2 separator), padded with 0s once a vertex stops, sort into that order. The arrays of
+    a level hold only the vertices still being split and the edges inside their parts."""
     X = np.asarray(X, dtype=np.float64)
     n = len(X)
     ei = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
@@ -37,54 +46,65 @@ def nested_dissection(X, F, leaf: int = ND_LEAF) -> np.ndarray:
     # each edge once (a closed mesh has every edge in both directions)
     once = ei < ej
     ei, ej = ei[once], ej[once]
-    group = np.zeros(n, dtype=np.int64)
-    key = np.zeros(n, dtype=np.int64)
-    side = np.full(n, -1, dtype=np.int64)
     # a part halves per level; 3^depth stays far below 2^63 for any mesh that fits in memory
     depth = int(np.ceil(np.log2(max(n / leaf, 1.0)))) + 2
+    key = np.zeros(n, dtype=np.int64)
+    group = np.zeros(n, dtype=np.int64)
+    # per vertex: the side of its part's cut (0, 1), 2 on the separator, -1 when not being split
+    side = np.full(n, -1, dtype=np.int8)
+    # the vertices being split, their parts, positions (3, k) and keys so far
     idx = np.arange(n)
+    g = np.zeros(n, dtype=np.int64)
+    x = np.ascontiguousarray(X.T)
+    k = np.zeros(n, dtype=np.int64)
+    owner = np.empty(n, dtype=np.int64)
     for level in range(depth):
         if len(idx) == 0:
-            key *= 3 ** (depth - level)
             break
-        key *= 3
-        g = group[idx]
         ng = int(g.max()) + 1
-        x = X[idx]
         cnt = np.bincount(g, minlength=ng).astype(np.float64)
-        mean = np.stack([np.bincount(g, x[:, k], ng) for k in range(3)], axis=1) / np.maximum(cnt, 1.0)[:, None]
-        dx = x - mean[g]
-        var = np.stack([np.bincount(g, dx[:, k] ** 2, ng) for k in range(3)], axis=1)
-        axis = np.argmax(var, axis=1)
-        split = cnt[g] > leaf
-        side[:] = -1
-        side[idx] = np.where(split, dx[np.arange(len(idx)), axis[g]] > 0.0, -1)
-        se, sj = side[ei], side[ej]
-        live = (se >= 0) & (sj >= 0) & (group[ei] == group[ej])
-        # edges between frozen vertices or across parts never matter again
-        ei, ej, se = ei[live], ej[live], se[live]
-        cut = se != sj[live]
-        on_left = np.zeros(n, dtype=bool)
-        on_left[np.where(se == 0, ei, ej)[cut]] = True
-        on_right = np.zeros(n, dtype=bool)
-        on_right[np.where(se == 0, ej, ei)[cut]] = True
+        mean = np.stack([np.bincount(g, x[c], ng) for c in range(3)]) / np.maximum(cnt, 1.0)
+        # np.take and np.compress: several times faster than fancy indexing of 2-d arrays
+        dx = x - np.take(mean, g, axis=1)
+        dx2 = dx * dx
+        var = np.stack([np.bincount(g, dx2[c], ng) for c in range(3)], axis=1)
+        along = np.take(dx.ravel(), np.take(np.argmax(var, axis=1), g) * len(g) + np.arange(len(g)))
+        side[idx] = np.where(np.take(cnt, g) > leaf, along > 0.0, -1)
+        se, sj = np.take(side, ei), np.take(side, ej)
+        live = (se >= 0) & (sj >= 0)
+        cut = live & (se != sj)
+        ce, cj, cs = ei[cut], ej[cut], se[cut]
+        left = _distinct(np.where(cs == 0, ce, cj), owner)
+        right = _distinct(np.where(cs == 0, cj, ce), owner)
+        # edges across a cut or out of a part that is not split never matter again
+        keep = live & ~cut
+        ei, ej = ei[keep], ej[keep]
         # the smaller of the two one-sided separators of each part
-        use_right = np.bincount(group[on_right], minlength=ng) < np.bincount(group[on_left], minlength=ng)
-        sep = np.where(use_right[np.minimum(group, ng - 1)], on_right, on_left)
-        s = side[idx]
-        ss = sep[idx]
-        key[idx] += np.where(s < 0, 0, np.where(ss, 2, s))
-        group[idx] = 2 * g + (s == 1)
-        idx = idx[~ss & (s >= 0)]
+        gl, gr = group[left], group[right]
+        use_right = np.bincount(gr, minlength=ng) < np.bincount(gl, minlength=ng)
+        side[left[~use_right[gl]]] = 2
+        side[right[use_right[gr]]] = 2
+        d = side[idx]
+        side[idx] = -1
+        k = 3 * k + np.maximum(d, 0)
+        stay = d == 0
+        stay |= d == 1
+        done = ~stay
+        key[idx[done]] = k[done] * 3 ** (depth - 1 - level)
+        idx, k, x = idx[stay], k[stay], np.compress(stay, x, axis=1)
+        g = 2 * g[stay] + d[stay]
+        group[idx] = g
+    key[idx] = k
     return np.argsort(key, kind="stable")
 
 
 def restrict(order, I, n) -> np.ndarray:
     """The order (k,) of the unknowns I (k,) (indices into 0..n-1) induced by a vertex order (n,):
     positions into I."""
-    rank = np.empty(n, dtype=np.int64)
-    rank[order] = np.arange(n)
-    return np.argsort(rank[I], kind="stable")
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[I] = np.arange(len(I))
+    sub = pos[order]
+    return sub[sub >= 0]
 
 
 class Factor:
