@@ -125,15 +125,16 @@ def _scale_to_balance(z, weights, p):
     return z / median if np.isfinite(median) and median > 0 else z
 
 
-def resolve_pole(zeta, L, F, p, hops=POLE_HOPS) -> tuple[np.ndarray, int]:
+def resolve_pole(zeta, W, F, p, hops=POLE_HOPS) -> tuple[np.ndarray, int]:
     """Re-solve the vertices within `hops` edges of p in the opposite projection zeta = 1/z (p near
-    0), every other vertex fixed. If that would fold a face (the first pass's error near p has
-    bent the ring it is held by, e.g. around slivers of decimated-max.obj), fewer hops are tried
-    (6, 4, 3, 2, 1). Returns the new zeta and the number of vertices re-solved (0 if every try
-    would fold, in which case zeta is returned unchanged)."""
-    n = L.shape[0]
-    # the mesh's edges, not L's pattern: an edge whose cotan weight is exactly 0 (two right angles
-    # opposite it, common on the grid of a capsule) is no entry of L
+    0), every other vertex fixed: the harmonic equations of the edge weights W (n, n) there. If
+    that would fold a face (the first pass's error near p has bent the ring it is held by, e.g.
+    around slivers of decimated-max.obj), fewer hops are tried (6, 4, 3, 2, 1). Returns the new
+    zeta and the number of vertices re-solved (0 if every try would fold, in which case zeta is
+    returned unchanged)."""
+    n = W.shape[0]
+    # the mesh's edges, not W's pattern: an edge whose cotan weight is exactly 0 (two right angles
+    # opposite it, common on the grid of a capsule) is no entry of W
     A = adjacency(F, n)
     hops = max(int(hops), 1)
     dist = dijkstra(A, directed=False, indices=p, unweighted=True, limit=hops + 0.5)
@@ -145,15 +146,17 @@ def resolve_pole(zeta, L, F, p, hops=POLE_HOPS) -> tuple[np.ndarray, int]:
             continue
         I = np.flatnonzero(region)
         J = np.flatnonzero(~region)
-        rhs = -(L[I][:, J] @ np.column_stack([zeta[J].real, zeta[J].imag]))
-        x = spd_solver(L[I][:, I])(rhs)
+        # the rows I of the Laplacian D - W, built from W's rows alone (the region is small)
+        W_I = W[I]
+        rhs = W_I[:, J] @ np.column_stack([zeta[J].real, zeta[J].imag])
+        x = spd_solver(sp.diags(np.asarray(W_I.sum(axis=1)).ravel()) - W_I[:, I])(rhs)
         out = zeta.copy()
         out[I] = x[:, 0] + 1j * x[:, 1]
-        touched = region[F].any(axis=1)
-        a, b, c = out[F[:, 0]], out[F[:, 1]], out[F[:, 2]]
+        near = F[np.take(region, F).any(axis=1)]
+        a, b, c = out[near[:, 0]], out[near[:, 1]], out[near[:, 2]]
         area = ((b - a).conjugate() * (c - a)).imag
         # zeta = 1/z keeps orientation (holomorphic), so faces must stay counter-clockwise
-        if (area[touched] > 0).all():
+        if (area > 0).all():
             return out, len(I)
     return zeta, 0
 
@@ -221,16 +224,17 @@ def one_pole_map(V, F, p=None, max_passes: int = 4) -> tuple[np.ndarray, dict]:
         return planar_folds(z, F, p) if np.isfinite(z[off]).all() else np.arange(len(F))
 
     z, W, raised = _solve_unfolded(cotan_weights(V, F, cot), F, solve, folded, max_passes)
-    L = laplacian_from_weights(W)
-    star = (F == p).any(axis=1) | np.isin(F, ring).any(axis=1)
-    good = ~star
+    in_star = np.zeros(n, dtype=bool)
+    in_star[ring] = True
+    in_star[p] = True
+    good = ~np.take(in_star, F).any(axis=1)
     z, shear = remove_shear(z, V, F, good)
     weights = vertex_areas(V, F)
     z = _scale_to_balance(z, weights, p)
     with np.errstate(divide="ignore", invalid="ignore"):
         zeta = 1.0 / z
     zeta[p] = 0.0
-    zeta, resolved = resolve_pole(zeta, L, F, p)
+    zeta, resolved = resolve_pole(zeta, W, F, p)
     S = mobius.inverse_stereographic_south(zeta)
     S, centred, folds, fixed = centre_if_safe(S, F, weights)
     info = {"poles": 1, "centred": centred, "puncture": int(p), "raised_weights": int(raised), "pole_shear": shear,
