@@ -83,8 +83,8 @@ def ring_inversion(V, p, ring) -> np.ndarray:
 def beltrami_to_mesh(z, V, F) -> np.ndarray:
     """Beltrami coefficient (m,) complex of the affine map from each planar triangle z[F] to the mesh
     triangle V[F], measured in the plane's coordinates (so a global planar shear shows as a constant)."""
-    e1v = V[F[:, 1]] - V[F[:, 0]]
-    e2v = V[F[:, 2]] - V[F[:, 0]]
+    a, b, c = quality.corners(V, F)
+    e1v, e2v = b - a, c - a
     l1 = np.linalg.norm(e1v, axis=1)
     l2 = np.linalg.norm(e2v, axis=1)
     theta = np.arctan2(np.linalg.norm(np.cross(e1v, e2v), axis=1), np.einsum("ij,ij->i", e1v, e2v))
