@@ -41,24 +41,21 @@ def nested_dissection(X, F, leaf: int = ND_LEAF) -> np.ndarray:
     a level hold only the vertices still being split and the edges inside their parts."""
     X = np.asarray(X, dtype=np.float64)
     n = len(X)
-    ei = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-    ej = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    # each edge once (a closed mesh has every edge in both directions)
-    once = ei < ej
-    ei, ej = ei[once], ej[once]
+    # each edge once (a closed mesh has every edge in both directions), (2, e)
+    E = np.stack([F.ravel(), np.roll(F, -1, axis=1).ravel()])
+    E = np.compress(E[0] < E[1], E, axis=1)
     # a part halves per level; 3^depth stays far below 2^63 for any mesh that fits in memory
     depth = int(np.ceil(np.log2(max(n / leaf, 1.0)))) + 2
     key = np.zeros(n, dtype=np.int64)
     group = np.zeros(n, dtype=np.int64)
     # per vertex: the side of its part's cut (0, 1), 2 on the separator, -1 when not being split
     side = np.full(n, -1, dtype=np.int8)
-    # the vertices being split, their parts, positions (3, k) and keys so far
-    idx = np.arange(n)
-    g = np.zeros(n, dtype=np.int64)
+    # the vertices being split: rows vertex, part, key so far; and their positions (3, k)
+    state = np.stack([np.arange(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)])
     x = np.ascontiguousarray(X.T)
-    k = np.zeros(n, dtype=np.int64)
     owner = np.empty(n, dtype=np.int64)
     for level in range(depth):
+        idx, g, k = state
         if len(idx) == 0:
             break
         ng = int(g.max()) + 1
@@ -70,15 +67,15 @@ def nested_dissection(X, F, leaf: int = ND_LEAF) -> np.ndarray:
         var = np.stack([np.bincount(g, dx2[c], ng) for c in range(3)], axis=1)
         along = np.take(dx.ravel(), np.take(np.argmax(var, axis=1), g) * len(g) + np.arange(len(g)))
         side[idx] = np.where(np.take(cnt, g) > leaf, along > 0.0, -1)
-        se, sj = np.take(side, ei), np.take(side, ej)
+        se, sj = np.take(side, E)
         live = (se >= 0) & (sj >= 0)
         cut = live & (se != sj)
-        ce, cj, cs = ei[cut], ej[cut], se[cut]
+        ic = np.flatnonzero(cut)
+        (ce, cj), cs = np.take(E, ic, axis=1), np.take(se, ic)
         left = _distinct(np.where(cs == 0, ce, cj), owner)
         right = _distinct(np.where(cs == 0, cj, ce), owner)
         # edges across a cut or out of a part that is not split never matter again
-        keep = live & ~cut
-        ei, ej = ei[keep], ej[keep]
+        E = np.compress(live & ~cut, E, axis=1)
         # the smaller of the two one-sided separators of each part
         gl, gr = group[left], group[right]
         use_right = np.bincount(gr, minlength=ng) < np.bincount(gl, minlength=ng)
@@ -86,15 +83,19 @@ def nested_dissection(X, F, leaf: int = ND_LEAF) -> np.ndarray:
         side[right[use_right[gr]]] = 2
         d = side[idx]
         side[idx] = -1
-        k = 3 * k + np.maximum(d, 0)
+        # next digit and part, in place in state (only the rows kept below matter)
+        k *= 3
+        k += np.maximum(d, 0)
+        g *= 2
+        g += d
         stay = d == 0
         stay |= d == 1
         done = ~stay
         key[idx[done]] = k[done] * 3 ** (depth - 1 - level)
-        idx, k, x = idx[stay], k[stay], np.compress(stay, x, axis=1)
-        g = 2 * g[stay] + d[stay]
-        group[idx] = g
-    key[idx] = k
+        state = np.compress(stay, state, axis=1)
+        x = np.compress(stay, x, axis=1)
+        group[state[0]] = state[1]
+    key[state[0]] = state[2]
     return np.argsort(key, kind="stable")
 
 
