@@ -255,3 +255,13 @@ def test_distances_do_not_depend_on_the_order_of_the_points(spot):
     perm = rng.permutation(len(points))
     d2, q2, f2 = point_mesh_distance(points[perm], V, F, return_closest=True)
     assert np.array_equal(d2, d[perm]) and np.array_equal(q2, q[perm]) and np.array_equal(f2, f[perm])
+
+
+def test_a_mesh_with_fewer_pieces_than_neighbours_and_far_points():
+    """A tetrahedron has fewer pieces than a point's neighbour list, and points far beyond the
+    bounded first search (REACH) find their triangles all the same."""
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    rng = np.random.default_rng(7)
+    points = np.vstack([rng.normal(size=(50, 3)), 100 * rng.normal(size=(20, 3)), sample_surface(V, F, 30)])
+    assert np.allclose(point_mesh_distance(points, V, F), brute_force(points, V, F), rtol=1e-10, atol=1e-13)

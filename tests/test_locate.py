@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from multimorph.correspond.grids import icosphere, normalize
-from multimorph.correspond.locate import build_index, face_neighbors, locate
+from multimorph.correspond.locate import ORDERED_QUERY, build_index, face_neighbors, locate
 from multimorph.samples import random_sphere
 
 
@@ -112,3 +112,20 @@ def test_every_point_gets_a_face_even_on_a_folded_map():
     far = p @ centre < 0.5
     good_f, good_b = locate(S, F, p[far])
     assert np.array_equal(face[far], good_f)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2, 4]))
+def test_large_queries_in_z_order_and_fewer_candidates_give_each_point_its_face(seed, candidates):
+    """A query of ORDERED_QUERY points or more runs in Z-order, and fewer candidates walk more:
+    every point still gets the face holding it, the same as when located in small batches."""
+    S, F = random_sphere(2000, seed=seed % 1000)
+    # (not the sphere's own seed: its vertices lie in several faces)
+    rng = np.random.default_rng([seed, 1])
+    p = normalize(rng.normal(size=(ORDERED_QUERY + 500, 3)))
+    index = build_index(S, F)
+    face, bary = locate(S, F, p, index=index, candidates=candidates)
+    assert_located(S, F, p[:800], face[:800], bary[:800])
+    parts = [locate(S, F, p[s : s + 1000], index=index) for s in range(0, len(p), 1000)]
+    assert np.array_equal(face, np.concatenate([f for f, _ in parts]))
+    assert np.array_equal(bary, np.concatenate([b for _, b in parts]))

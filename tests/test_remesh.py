@@ -320,22 +320,26 @@ def test_refinement_splits_the_edges_long_on_the_surface():
     assert longest(ms.P[0], ms.F) <= 0.1 * diag < 0.3 * longest(uniform.P[0], uniform.F)
 
 
-def test_distances_measured_in_worker_processes_equal_the_sequential_ones(shapes, monkeypatch):
+@pytest.mark.parametrize("grid", ["ico:3", "adaptive:1000"])
+def test_work_in_worker_processes_equals_the_sequential_one(shapes, monkeypatch, grid):
+    """Locating and distances in forked workers (for a fixed grid both in one, for a refined one
+    the locating first): the same remesh and figures bit for bit."""
     from multimorph.correspond import parallel
 
     # the module, not the function that multimorph.correspond exports under its name
     rm = sys.modules["multimorph.correspond.remesh"]
     meshes, maps = shapes
     monkeypatch.setattr(parallel, "WORKERS", 1)
-    _, one = remesh(meshes, maps, grid="ico:3", samples=1000)
+    ms_one, one = remesh(meshes, maps, grid=grid, samples=1000)
     monkeypatch.setattr(parallel, "WORKERS", 2)
     monkeypatch.setattr(rm, "PARALLEL_MIN_POINTS", 0)
     events = []
-    _, two = remesh(meshes, maps, grid="ico:3", samples=1000, progress=lambda *e: events.append(e))
+    ms_two, two = remesh(meshes, maps, grid=grid, samples=1000, progress=lambda *e: events.append(e))
+    assert np.array_equal(ms_one.P, ms_two.P) and np.array_equal(ms_one.F, ms_two.F)
     for a, b in zip(one["shapes"], two["shapes"]):
         assert (a["hausdorff"], a["rms"]) == (b["hausdorff"], b["rms"])
-        assert b["seconds"]["distance"] > 0
-    assert ("distance", 3, 3) in events
+        assert b["seconds"]["distance"] > 0 and b["seconds"]["locate"] > 0
+    assert ("locate", 3, 3) in events and ("distance", 3, 3) in events
 
 
 def test_the_report_measures_vertices_from_their_bounds_with_the_same_figures(shapes):

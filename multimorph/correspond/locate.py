@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import MeshTopologyError
+from ..mesh.distance import spatial_order
 from .grids import normalize
 
 EPS = 1e-12
@@ -31,6 +32,8 @@ FALLBACK_CANDIDATES = 64
 # queries of at least this many points use both cores' threads; below it starting the threads costs
 # more than they save (the alignment locates a few hundred points hundreds of times)
 THREADED_QUERY = 50_000
+# queries of at least this many points are made in Z-order, which keeps the tree in cache
+ORDERED_QUERY = 4096
 
 
 @dataclass(frozen=True)
@@ -86,7 +89,8 @@ def build_index(S_map, F_map) -> MapIndex:
     length = np.linalg.norm(C, axis=2, keepdims=True)
     U = np.divide(C, length, out=np.zeros_like(C), where=length > 0)
     centroid = normalize(a + b + c)
-    return MapIndex(S, F, C, U, face_neighbors(F), cKDTree(centroid))
+    # unbalanced: two thirds of the build time, queries as fast
+    return MapIndex(S, F, C, U, face_neighbors(F), cKDTree(centroid, balanced_tree=False))
 
 
 def _scores(U, faces, p):
@@ -98,7 +102,8 @@ def _best_of(index, p, k):
     k = min(k, len(index.F))
     _, cand = index.tree.query(p, k=k, workers=-1 if len(p) >= THREADED_QUERY else 1)
     cand = cand.reshape(len(p), k)
-    score = _scores(index.U, cand, p[:, None, :]).min(axis=2)
+    s = _scores(index.U, cand, p[:, None, :])
+    score = np.minimum(np.minimum(s[..., 0], s[..., 1]), s[..., 2])
     j = score.argmax(axis=1)
     rows = np.arange(len(p))
     return cand[rows, j], score[rows, j]
@@ -147,19 +152,30 @@ def barycentric(index, faces, p) -> np.ndarray:
     return np.divide(w, total, out=np.full_like(w, 1.0 / 3.0), where=total > 0)
 
 
-def locate(S_map, F_map, points, index: MapIndex | None = None) -> tuple[np.ndarray, np.ndarray]:
+def locate(
+    S_map, F_map, points, index: MapIndex | None = None, candidates: int = CANDIDATES
+) -> tuple[np.ndarray, np.ndarray]:
     """For every query direction, the spherical triangle of the map holding it.
 
     S_map (n, 3) sphere positions, F_map (m, 3) counter-clockwise faces covering the sphere once,
     points (k, 3) query vectors (normalized here). Returns face (k,) int64 and barycentric (k, 3),
     the coordinates of the point's central projection onto the flat triangle S_map[F_map[face]].
-    Every point gets a face. Pass `index=build_index(S_map, F_map)` to reuse the search structure."""
+    Every point gets a face. Pass `index=build_index(S_map, F_map)` to reuse the search structure.
+    candidates: faces (nearest centroids) tested before a point walks; the best of them is taken,
+    so that a point on an edge gets the face it is most inside of, which fewer candidates (faster)
+    may not find."""
     if index is None:
         index = build_index(S_map, F_map)
     p = normalize(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     if len(p) == 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-    face, score = _best_of(index, p, CANDIDATES)
+    if len(p) >= ORDERED_QUERY:
+        order = spatial_order(p)
+        face, score = np.empty(len(p), dtype=np.int64), np.empty(len(p))
+        face[order], score[order] = _best_of(index, p[order], candidates)
+    else:
+        face, score = _best_of(index, p, candidates)
+    # the walks take the misses in their given order, as their random steps depend on it
     miss = np.flatnonzero(score < -EPS)
     if miss.size:
         max_steps = 100 + 4 * int(np.sqrt(len(index.F)))

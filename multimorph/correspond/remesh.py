@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import MultimorphError
 from ..mesh.distance import directed_distances, summarize_distances, vertex_max_and_samples
 from .grids import DEFAULT_GRID, check_shapes, normalize, parse_grid, unique_edges
-from .locate import build_index, locate
+from .locate import CANDIDATES, build_index, locate
 from .morphset import MorphSet
 from .parallel import parallel_map
 
@@ -138,11 +138,13 @@ def _face_max(index, values, size):
     return out
 
 
-def _vertex_gaps(GS, GF, P, shape, index_grid):
+def _vertex_gaps(GS, GF, P, shape, index_grid, candidates=CANDIDATES):
     """Distance (n,) from each vertex of the original to the remesh point at its own sphere
-    position (an upper bound of its distance to the remesh), and that position's grid face (n,)."""
+    position (an upper bound of its distance to the remesh), and that position's grid face (n,).
+    candidates: see `locate`; for the bounds alone 1 will do (a vertex on a grid edge may get
+    either face: its remesh point is the same)."""
     V, _, S = shape
-    gface, gbary = locate(GS, GF, S, index=index_grid)
+    gface, gbary = locate(GS, GF, S, index=index_grid, candidates=candidates)
     return np.linalg.norm(V - interpolate(P, GF, gface, gbary), axis=1), gface
 
 
@@ -245,43 +247,72 @@ def remesh(
     GS, GF = g.S, g.F  # parse_grid has checked file grids; template maps are checked above
     grid_seconds = time.perf_counter() - t
 
-    indices, P = [], []
-    for i, (V, F, S) in enumerate(shapes):
-        t = time.perf_counter()
-        indices.append(build_index(S, F))
-        P.append(resample(V, F, S, GS, index=indices[i]))
-        if g.template == i:
-            # the template's own vertices sit exactly on its own map vertices
-            P[i] = V.copy()
-        seconds[i]["locate"] = time.perf_counter() - t
-        say("locate", i + 1, N)
-
-    def measure(report_only=False):
-        # one shape per forked worker process (`parallel.parallel_map`; 8 shapes of 50k vertices
-        # to ico:6: 6.4 s on one core, 3.5 s on two); for the report alone the vertices' bounds
-        # spare most of their distances
-        parallel = sum(len(V) + len(P[i]) for i, (V, _, _) in enumerate(shapes)) >= PARALLEL_MIN_POINTS
-        bounded = report_only and samples > 0  # without area samples the RMS needs every vertex
-        index_grid = build_index(GS, GF) if bounded else None
-
-        def one(i):
-            t = time.perf_counter()
-            gaps = _vertex_gaps(GS, GF, P[i], shapes[i], index_grid)[0] if bounded else None
-            return _sampled(shapes[i], P[i], GF, samples, gaps), time.perf_counter() - t
-
-        results = parallel_map(one, N, parallel, done=lambda count: say("distance", count, N))
-        for i, (_, sec) in enumerate(results):
-            seconds[i]["distance"] += sec
-        return [r for r, _ in results]
-
-    rounds, met, estimate, measured = 0, None, None, None
+    if g.budget is not None:
+        max_vertices = g.budget
     if max_error is not None:
         max_error = float(max_error)
         if not max_error > 0:
             raise MultimorphError(f"remesh: max_error must be positive, got {max_error}")
-    if g.budget is not None:
-        max_vertices = g.budget
-    if max_error is not None or g.budget is not None:
+    refining = max_error is not None or g.budget is not None
+    # the refinement locates new grid points in the maps again: their search structures are kept
+    indices = [None] * N
+    for i, (_, F, S) in enumerate(shapes if refining else []):
+        t = time.perf_counter()
+        indices[i] = build_index(S, F)
+        seconds[i]["locate"] = time.perf_counter() - t
+
+    def place(i):
+        t = time.perf_counter()
+        V, F, S = shapes[i]
+        # the template's own vertices sit exactly on its own map vertices
+        Pi = V.copy() if g.template == i else resample(V, F, S, GS, index=indices[i])
+        return Pi, time.perf_counter() - t
+
+    def distances(i, Pi, index_grid):
+        # index_grid given: for the report alone, the vertices' bounds spare most of their distances
+        t = time.perf_counter()
+        gaps = None if index_grid is None else _vertex_gaps(GS, GF, Pi, shapes[i], index_grid, candidates=1)[0]
+        return _sampled(shapes[i], Pi, GF, samples, gaps), time.perf_counter() - t
+
+    def report_grid_index():
+        return build_index(GS, GF) if samples > 0 else None  # without area samples the RMS needs every vertex
+
+    def measure(report_only=False):
+        parallel = sum(len(V) + len(P[i]) for i, (V, _, _) in enumerate(shapes)) >= PARALLEL_MIN_POINTS
+        index_grid = report_grid_index() if report_only else None
+        results = parallel_map(lambda i: distances(i, P[i], index_grid), N, parallel,
+                               done=lambda count: say("distance", count, N))
+        for i, (_, sec) in enumerate(results):
+            seconds[i]["distance"] += sec
+        return [r for r, _ in results]
+
+    # one shape per forked worker process (`parallel.parallel_map`); without refinement each does
+    # all of its shape's work at once, locating and then the report's distances (a shape of 50k
+    # vertices to ico:6: about 0.5 s of work), so that the processes are forked once
+    parallel = sum(len(V) for V, _, _ in shapes) + N * len(GS) >= PARALLEL_MIN_POINTS
+    rounds, met, estimate, measured = 0, None, None, None
+    if not refining:
+        index_grid = report_grid_index()
+
+        def both(i):
+            Pi, sec = place(i)
+            return Pi, sec, *distances(i, Pi, index_grid)
+
+        def done(count):
+            say("locate", count, N)
+            say("distance", count, N)
+
+        P, measured = [], []
+        for i, (Pi, sec, result, sec_distance) in enumerate(parallel_map(both, N, parallel, done=done)):
+            P.append(Pi)
+            measured.append(result)
+            seconds[i]["locate"] += sec
+            seconds[i]["distance"] += sec_distance
+    else:
+        P = []
+        for i, (Pi, sec) in enumerate(parallel_map(place, N, parallel, done=lambda count: say("locate", count, N))):
+            P.append(Pi)
+            seconds[i]["locate"] += sec
         while True:
             # cheap estimate first; the sampled distances only once the estimate is met
             index_grid = build_index(GS, GF)

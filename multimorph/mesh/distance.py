@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 NEIGHBOURS = 8  # nearest pieces (in 4-d) per point searched at once; points whose answer lies farther go to `_within`
+REACH = 1.5  # the nearest pieces are searched within this many R
 WORKERS = 1  # KD-tree query threads
 CHUNK = 32768  # points per batch, to bound memory
 BLOCK = 8192  # point-triangle pairs per vectorized step
@@ -30,6 +31,11 @@ QUANTILE = 0.9  # R starts at this quantile of the triangles' radii
 
 def _dot(u, v):
     return np.einsum("ij,ij->i", u, v)
+
+
+def _sq(x):
+    """Squared lengths (...) of vectors x (..., 3): three column sums, faster than sum(axis=-1)."""
+    return x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1] + x[..., 2] * x[..., 2]
 
 
 def _closest_on_segments(p, a, b):
@@ -88,8 +94,9 @@ def _face_table(V, F):
 
 def _closest_pairs(p, T, degenerate, faces):
     """Closest points (k, 3) of p (k, 3) on the triangles `faces` (k,) of a face table."""
-    q = _closest_soa(p.T, T[:, faces]).T
-    bad = degenerate[faces] | ~np.isfinite(q).all(axis=1)
+    Q = _closest_soa(p.T, T[:, faces])
+    bad = degenerate[faces] | ~(np.isfinite(Q[0]) & np.isfinite(Q[1]) & np.isfinite(Q[2]))
+    q = Q.T
     if bad.any():
         # zero-area triangles: the nearest of the three edges
         Tb = T[:, faces[bad]]
@@ -137,7 +144,7 @@ class _Search:
         self.T, self.degenerate = _face_table(V, F)
         ab, ac = b - a, c - a
         centroid = (a + b + c) / 3.0
-        radius = np.sqrt(np.max([((x - centroid) ** 2).sum(axis=1) for x in (a, b, c)], axis=0))
+        radius = np.sqrt(np.maximum(np.maximum(_sq(a - centroid), _sq(b - centroid)), _sq(c - centroid)))
         r = max(float(np.quantile(radius, QUANTILE)), float(radius.max()) * 1e-6, 1e-300)
         while True:
             pieces = np.ceil(radius / r).clip(min=1).astype(np.int64)
@@ -175,7 +182,7 @@ class _Search:
     def lower(self, p, pieces):
         """Lower bounds |p - c| - rho (k,) of the distances of points p (k, 3) to the triangles of
         `pieces` (k,)."""
-        return np.sqrt(((p - self.centre[pieces]) ** 2).sum(axis=-1)) - self.rho[pieces]
+        return np.sqrt(_sq(p - self.centre[pieces])) - self.rho[pieces]
 
 
 def _lifted(p):
@@ -226,19 +233,28 @@ def _within(search, p, bound):
 
 def _fixed_candidates(search, p):
     """Exact distance (r,), closest point (r, 3), face (r,) and proven (r,) for points p (r, 3)
-    from their NEIGHBOURS nearest pieces (in 4-d) alone: the first gives an upper bound u, then
-    every other triangle of the list that could be closer (|p - c| - rho <= u) is tested, once.
-    Proven where the farthest of them has D - R >= the distance found, so that no piece outside
-    the list can hold a closer point; the rest need `_within`."""
-    k = min(NEIGHBOURS, len(search.owner))
-    dc, cand = search.tree.query(_lifted(p), k=k, workers=WORKERS)
+    from their NEIGHBOURS nearest pieces (in 4-d) within REACH * R: the first gives an upper bound
+    u, then every other triangle of the list that could be closer (|p - c| - rho <= u) is tested,
+    once. Proven where D - R >= the distance found for the farthest of them (or for REACH * R if
+    fewer are that near), so that no piece outside the list can hold a closer point; the rest need
+    `_within`."""
+    n = len(search.owner)
+    k = min(NEIGHBOURS, n)
+    reach = REACH * search.radius
+    # a bounded search stops early (most points are far closer to the mesh than R)
+    dc, cand = search.tree.query(_lifted(p), k=k, distance_upper_bound=reach, workers=WORKERS)
     dc, cand = dc.reshape(len(p), k), cand.reshape(len(p), k)
-    face = search.owner[cand]
+    far = np.flatnonzero(cand[:, 0] == n)
+    if far.size:
+        dc[far], cand[far] = (x.reshape(len(far), k) for x in search.tree.query(_lifted(p[far]), k=k, workers=WORKERS))
+    found = cand < n
+    cand = np.where(found, cand, 0)
+    face = np.where(found, search.owner[cand], -1)
     best, closest = search.exact(p, face[:, 0])
     near = face[:, 0].copy()
     if k > 1:
         rest = face[:, 1:]
-        test = search.lower(p[:, None, :], cand[:, 1:]) <= best[:, None]
+        test = found[:, 1:] & (search.lower(p[:, None, :], cand[:, 1:]) <= best[:, None])
         # a triangle met again further down the list is not tested again
         earlier = np.tril(np.ones((k, k), dtype=bool), -1)[1:]
         test &= ~((rest[:, :, None] == face[:, None, :]) & earlier).any(axis=2)
@@ -251,7 +267,9 @@ def _fixed_candidates(search, p):
             jb = d.argmin(axis=1)
             o = np.flatnonzero(d[np.arange(len(p)), jb] < best)  # ties keep the earlier piece's
             best[o], closest[o], near[o] = d[o, jb[o]], q[pos[o, jb[o]]], rest[o, jb[o]]
-    proven = best <= dc[:, -1] - search.radius if k < len(search.owner) else np.ones(len(p), dtype=bool)
+    proven = best <= np.minimum(dc[:, -1], reach) - search.radius
+    if k == n:
+        proven |= found.all(axis=1)  # every piece is in the list
     return best, closest, near, proven
 
 
@@ -340,7 +358,8 @@ def sample_surface(V, F, count: int, seed: int = 0, return_faces: bool = False):
     F = np.asarray(F, dtype=np.int64)
     count = max(int(count), 0)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    ab, ac = b - a, c - a
+    area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=1)
     rng = np.random.default_rng(seed)
     total = area.sum()
     if total > 0:
@@ -350,7 +369,7 @@ def sample_surface(V, F, count: int, seed: int = 0, return_faces: bool = False):
     u, v = rng.random(count), rng.random(count)
     flip = u + v > 1
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    points = a[face] + u[:, None] * (b - a)[face] + v[:, None] * (c - a)[face]
+    points = a[face] + u[:, None] * ab[face] + v[:, None] * ac[face]
     return (points, face) if return_faces else points
 
 
