@@ -69,7 +69,7 @@ def test_elongated_ellipsoid():
     check(V, F, area_map(V, F))
 
 
-@pytest.mark.parametrize("shape, aspect", [("capsule", 30.0), ("hose", 30.0), ("pin", 10.0), ("glass", None)])
+@pytest.mark.parametrize("shape, aspect", [("capsule", 30.0), ("hose", 30.0), ("pin", 10.0), ("pin", 30.0), ("glass", None)])
 def test_sample_tubes(shape, aspect):
     # the pin's neck and the glass's stem are thin tubes of rings with few vertices: their
     # triangles span up to 60 degrees of longitude, where great circles bulge past the next ring
@@ -131,6 +131,45 @@ def test_progress_is_reported_and_ends_at_one():
     area_map(V, F, progress=seen.append)
     assert seen[0] == 0.0 and seen[-1] == 1.0
     assert all(0.0 <= f <= 1.0 for f in seen)
+
+
+def test_a_run_that_ends_far_from_the_goal_is_tried_again(monkeypatch):
+    """Where the stretch steps stall far from equal area (a pin of aspect 30 at 0.40 from its band
+    map on one machine, at 0.03 on another), they run again: from where they stopped, then from
+    the other starts. Here every first run is made to fail (it returns its start): the map still
+    reaches the goal, from its second run on, and the progress never goes back."""
+    V, F = ellipsoid((1.0, 1.0, 10.0), 3)
+    runs = []
+    even_out = authalic._even_out
+
+    def failing_first(S, F, target, *rest):
+        runs.append(authalic._distortion(S, F, target))
+        return (S, runs[-1]) if len(runs) == 1 else even_out(S, F, target, *rest)
+
+    monkeypatch.setattr(authalic, "_even_out", failing_first)
+    seen = []
+    d = check(V, F, area_map(V, F, progress=seen.append))
+    assert len(runs) == 2 and runs[0] == runs[1] > authalic.RETRY_ABOVE >= d
+    assert seen == sorted(seen) and seen[-1] == 1.0
+
+
+def test_the_most_even_of_the_runs_is_kept(monkeypatch):
+    """When no run reaches RETRY_ABOVE, at most 1 + RETRIES run, and the most even map is kept."""
+    V, F = ellipsoid((1.0, 1.0, 10.0), 3)
+    results = []
+    even_out = authalic._even_out
+
+    def far(S, F, target, axis, order, color, tol, max_iter, advance):
+        # every run stops early, after another number of iterations, and says it ended far
+        S, d = even_out(S, F, target, axis, order, color, tol, 1 + len(results), advance)
+        results.append((d, S))
+        return S, d + 1.0
+
+    monkeypatch.setattr(authalic, "_even_out", far)
+    S = area_map(V, F)
+    assert len(results) == 1 + authalic.RETRIES
+    best = min(results, key=lambda r: r[0])
+    assert np.array_equal(S, best[1])
 
 
 def test_start_map_is_used_and_repaired():

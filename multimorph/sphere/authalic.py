@@ -66,6 +66,13 @@ STEP_REACH = 0.6
 STALL_GAIN = 0.97
 SLOW_GAIN = 0.99
 FAR = 0.1
+# starts: band maps with latitudes blended with u by these weights, the first that untangles;
+# RETRY_BLENDS only for a run that ends above RETRY_ABOVE (the issue's goal), as are at most
+# RETRIES runs after the first (`area_map`)
+BLENDS = (0.0, 0.5, 1.0)
+RETRY_BLENDS = (0.75,)
+RETRY_ABOVE = 0.05
+RETRIES = 3
 
 
 # ---------------------------------------------------------------- small geometry helpers
@@ -657,61 +664,46 @@ def _distortion(S, F, target):
     return float(np.mean(np.abs(np.log(solid_angles(S, F) / target))))
 
 
-def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATIONS, name="mesh"):
-    """Fold-free area-preserving map of a closed genus-0 mesh V (n, 3), F (m, 3) onto the unit
-    sphere: S (n, 3) unit vectors. S0 (n, 3), optional, is a starting map (default: `band_map`);
-    folds in it are untangled first. progress, optional, is called as progress(fraction), fraction
-    in [0, 1]. Iterates until the mean |log area ratio| is at most tol, or stops improving.
-    Every face of the result is positively oriented and its solid angles sum to 4π."""
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    H, twin = _check_mesh(V, F, name)
-    n = len(V)
-    area = face_areas(V, F)
-    if not area.sum() > 0:
-        raise MeshTopologyError(f"{name}: the mesh has zero area")
-    # a face of zero area cannot get a share; give it a tiny one so its ratio stays finite
-    area = np.maximum(area, 1e-12 * area.sum() / len(F))
-    target = 4.0 * np.pi * area / area.sum()
-    order = nested_dissection(V, F) if n >= ND_MIN_SIZE else None
-    if S0 is None:
-        S = None
-        for blend in (0.0, 0.5, 1.0):
-            try:
+def _balanced(S, F, target, axis, name):
+    """S rebalanced along `axis` and untangled (`_rebalance`): latitudes spaced partly by u (or
+    conformally) leave the shape's thick and thin parts with the wrong shares along the axis,
+    which no local step redistributes (its steps stop just short of folding faces: untangling
+    lifts those off zero; where it cannot, S stays as it was, which the stretch steps then even
+    out)."""
+    try:
+        return foldfree.untangle(_rebalance(S, F, target, axis), F, name=name)
+    except MeshTopologyError:
+        return S
+
+
+def _starts(V, F, H, twin, target, order, name):
+    """Starting maps (S (n, 3), axis (3,)), lazily, in the order they are tried: the band maps of
+    BLENDS that untangle, then the conformal map, then the band maps of RETRY_BLENDS. Raises
+    MeshTopologyError if the conformal start fails and no band map came before it. H, twin: the
+    mesh's half-edges (`_check_mesh`)."""
+    found = False
+    for blend in BLENDS + ("conformal",) + RETRY_BLENDS:
+        try:
+            if blend == "conformal":
+                S, axis = _conformal_start(V, F, name)
+            else:
                 S = foldfree.untangle(_band_map(V, F, H, twin, blend, order), F, name=name)
                 axis = S[np.argmax(S[:, 2])]
-                break
-            except MeshTopologyError:
-                if blend == 1.0:
-                    S, axis = _conformal_start(V, F, name)
-        if blend > 0.0:
-            # latitudes spaced partly by u (or conformally) leave the shape's thick and thin
-            # parts with the wrong shares along the axis, which no local step redistributes
-            # (its steps stop just short of folding faces: untangling lifts those off zero; where
-            # it cannot, the start stays as it was, which the stretch steps then even out)
-            try:
-                S = foldfree.untangle(_rebalance(S, F, target, axis), F, name=name)
-            except MeshTopologyError:
-                pass
-    else:
-        S = np.asarray(S0, dtype=np.float64)
-        if S.shape != (n, 3) or not np.all(np.isfinite(S)) or np.any(np.linalg.norm(S, axis=1) == 0):
-            raise ValueError(f"{name}: S0 must be finite and nonzero, of shape ({n}, 3)")
-        S = foldfree.untangle(S, F, name=name)
-        axis = np.array([0.0, 0.0, 1.0])
-    if abs(solid_angles(S, F).sum() - 4.0 * np.pi) > 1e-6 * 4.0 * np.pi:
-        raise MeshTopologyError(f"{name}: the starting map covers the sphere more than once")
-    report = (lambda f: None) if progress is None else progress
-    report(0.0)
-    d = d0 = _distortion(S, F, target)
+        except MeshTopologyError:
+            if blend == "conformal" and not found:
+                raise
+            continue
+        found = True
+        yield (S if blend == 0.0 else _balanced(S, F, target, axis, name)), axis
 
-    def advance(d):
-        if d0 > tol:
-            report(min(1.0, max(0.0, float(np.log(d0 / d) / np.log(d0 / tol)))))
 
+def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
+    """The stretch steps and the final sweeps from the fold-free map S (n, 3), charts first centred
+    on +-axis; advance(d) is told the distortion as it falls. Returns (S, its distortion)."""
+    n = len(S)
+    d = _distortion(S, F, target)
     # the band map's poles are where it is least even: one chart is centred on each
     charts = [_Chart(S, F, axis, REACH, order), _Chart(S, F, -axis, REACH, order)]
-    color = foldfree.coloring(F, n)
     stalled = 0
     for it in range(max_iter):
         if d <= tol or stalled >= 3:
@@ -788,6 +780,63 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
             break
         S, d = S_new, d_new
         advance(d)
+    return S, d
+
+
+def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATIONS, name="mesh"):
+    """Fold-free area-preserving map of a closed genus-0 mesh V (n, 3), F (m, 3) onto the unit
+    sphere: S (n, 3) unit vectors. S0 (n, 3), optional, is a starting map (default: `band_map`);
+    folds in it are untangled first. progress, optional, is called as progress(fraction), fraction
+    in [0, 1]. Iterates until the mean |log area ratio| is at most tol, or stops improving.
+    Every face of the result is positively oriented and its solid angles sum to 4π.
+
+    Where the steps end far from the goal (above RETRY_ABOVE), they stalled on a few blocked
+    faces, and where that happens depends on the start and on round-off (a pin of aspect 30
+    ends at 0.03 or at 0.40 on two machines): the steps run once more from where they stopped,
+    then from the starts not tried yet, at most RETRIES runs more; the most even map is kept."""
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    H, twin = _check_mesh(V, F, name)
+    n = len(V)
+    area = face_areas(V, F)
+    if not area.sum() > 0:
+        raise MeshTopologyError(f"{name}: the mesh has zero area")
+    # a face of zero area cannot get a share; give it a tiny one so its ratio stays finite
+    area = np.maximum(area, 1e-12 * area.sum() / len(F))
+    target = 4.0 * np.pi * area / area.sum()
+    order = nested_dissection(V, F) if n >= ND_MIN_SIZE else None
+    if S0 is None:
+        starts = _starts(V, F, H, twin, target, order, name)
+    else:
+        S = np.asarray(S0, dtype=np.float64)
+        if S.shape != (n, 3) or not np.all(np.isfinite(S)) or np.any(np.linalg.norm(S, axis=1) == 0):
+            raise ValueError(f"{name}: S0 must be finite and nonzero, of shape ({n}, 3)")
+        starts = iter([(foldfree.untangle(S, F, name=name), np.array([0.0, 0.0, 1.0]))])
+    report = (lambda f: None) if progress is None else progress
+    report(0.0)
+    color = foldfree.coloring(F, n)
+    best, shown, runs = None, [0.0], 0
+
+    def advance(d, d0):
+        if d0 > tol:
+            shown[0] = max(shown[0], min(1.0, max(0.0, float(np.log(d0 / d) / np.log(d0 / tol)))))
+            report(shown[0])
+
+    for S, axis in starts:
+        if abs(solid_angles(S, F).sum() - 4.0 * np.pi) > 1e-6 * 4.0 * np.pi:
+            raise MeshTopologyError(f"{name}: the starting map covers the sphere more than once")
+        # once more from where the run stopped: its first charts on the z axis, not the start's
+        for first in (axis, np.array([0.0, 0.0, 1.0])):
+            d0 = _distortion(S, F, target) if best is None else best[1]
+            S, d = _even_out(S, F, target, first, order, color, tol, max_iter, lambda d: advance(d, d0))
+            runs += 1
+            if best is None or d < best[1]:
+                best = (S, d)
+            if best[1] <= RETRY_ABOVE or runs > RETRIES:
+                break
+        if best[1] <= RETRY_ABOVE or runs > RETRIES:
+            break
+    S = best[0]
     # every step above keeps the map fold-free; say so loudly if that ever failed
     if np.any(foldfree.orientation(S, F) <= 0.0) or abs(solid_angles(S, F).sum() - 4.0 * np.pi) > 1e-6 * 4.0 * np.pi:
         raise MeshTopologyError(f"{name}: the area map lost its bijectivity; please report this mesh")
