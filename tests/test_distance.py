@@ -265,3 +265,22 @@ def test_a_mesh_with_fewer_pieces_than_neighbours_and_far_points():
     rng = np.random.default_rng(7)
     points = np.vstack([rng.normal(size=(50, 3)), 100 * rng.normal(size=(20, 3)), sample_surface(V, F, 30)])
     assert np.allclose(point_mesh_distance(points, V, F), brute_force(points, V, F), rtol=1e-10, atol=1e-13)
+
+
+def test_points_over_a_flat_mesh_find_their_triangle():
+    """Over a flat mesh every triangle's plane is as far as the point: the plane test must keep
+    them (its tolerance covers the rounding), also at heights near 0 and over vertices and edges."""
+    n = 20
+    x, y = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1), indexing="ij")
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, c], axis=1), np.stack([a, c, d], axis=1)])
+    rng = np.random.default_rng(3)
+    xy = np.concatenate([rng.random((300, 2)), V[rng.integers(0, len(V), 100), :2],
+                         (V[a[:100], :2] + V[b[:100], :2]) / 2])
+    height = 10.0 ** rng.uniform(-12, -1, len(xy)) * rng.choice([-1, 1], len(xy))
+    points = np.concatenate([xy, height[:, None]], axis=1)
+    d = point_mesh_distance(points, V, F)
+    assert np.allclose(d, brute_force(points, V, F), rtol=1e-10, atol=1e-15)
+    assert np.allclose(d, np.abs(height), rtol=1e-9, atol=1e-15)

@@ -10,7 +10,8 @@ pieces in 4-d are those whose balls come closest to holding the query point (pow
 a point's nearest few prove its answer for most points near the surface; the others get every
 triangle with a piece centroid closer than u + rho tested (u an upper bound of the distance),
 found for all points at once by one fixed-radius search between two KD-trees per group of
-similar u. Queries run in Z-order, which keeps the tree in cache. Nothing loops over points or
+similar u. A candidate's plane must be within u too (most neighbours of the closest triangle
+tilt away). Queries run in Z-order, which keeps the tree in cache. Nothing loops over points or
 triangles in Python.
 """
 
@@ -78,9 +79,9 @@ def _closest_soa(P, T):
     return np.stack([ax + v * abx + w * acx, ay + v * aby + w * acy, az + v * abz + w * acz])
 
 
-def _face_table(V, F):
-    """Per-face constants (18, m) for `_closest_soa` and the degenerate flag (m,)."""
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+def _face_table(a, b, c):
+    """Per-face constants (18, m) for `_closest_soa` of the triangles a, b, c (each (m, 3)), the
+    degenerate flag (m,) and the normals ab x ac (m, 3)."""
     ab, ac = b - a, c - a
     n = np.cross(ab, ac)
     nn = _dot(n, n)
@@ -89,7 +90,7 @@ def _face_table(V, F):
     g = np.cross(ac, n) * inv
     h = np.cross(n, ab) * inv
     T = np.concatenate([a.T, ab.T, ac.T, g.T, h.T, [_dot(ab, ab), _dot(ab, ac), _dot(ac, ac)]])
-    return np.ascontiguousarray(T), degenerate
+    return np.ascontiguousarray(T), degenerate, n
 
 
 def _closest_pairs(p, T, degenerate, faces):
@@ -113,11 +114,8 @@ def closest_point_on_triangles(p, a, b, c) -> np.ndarray:
     """Closest point (k, 3) to each p (k, 3) on the triangle a, b, c (each (k, 3)); exact, also
     for zero-area triangles (which are treated as their three edges)."""
     p, a, b, c = (np.asarray(x, dtype=np.float64).reshape(-1, 3) for x in (p, a, b, c))
-    V = np.concatenate([a, b, c])
-    k = len(a)
-    F = np.stack([np.arange(k), np.arange(k, 2 * k), np.arange(2 * k, 3 * k)], axis=1)
-    T, degenerate = _face_table(V, F)
-    return _closest_pairs(p, T, degenerate, np.arange(k))
+    T, degenerate, _ = _face_table(a, b, c)
+    return _closest_pairs(p, T, degenerate, np.arange(len(a)))
 
 
 def _degenerate(ab, ac, n):
@@ -141,8 +139,8 @@ class _Search:
 
     def __init__(self, V, F):
         a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-        self.T, self.degenerate = _face_table(V, F)
-        ab, ac = b - a, c - a
+        self.T, self.degenerate, n = _face_table(a, b, c)
+        ab, ac = self.T[3:6].T, self.T[6:9].T
         centroid = (a + b + c) / 3.0
         radius = np.sqrt(np.maximum(np.maximum(_sq(a - centroid), _sq(b - centroid)), _sq(c - centroid)))
         r = max(float(np.quantile(radius, QUANTILE)), float(radius.max()) * 1e-6, 1e-300)
@@ -161,6 +159,12 @@ class _Search:
             )
         self.owner = np.concatenate(owner)
         self.centre = np.concatenate(points)
+        # unit normal and offset of each triangle's plane (0 for zero-area ones: no bound)
+        length = np.sqrt(_sq(n))
+        flat = ~self.degenerate[:, None] & (length[:, None] > 0)
+        unit = np.divide(n, length[:, None], out=np.zeros_like(n), where=flat)
+        self.plane = np.concatenate([unit, -_dot(unit, a)[:, None]], axis=1)
+        self.scale = float(np.abs(V).max()) if len(V) else 0.0
         # every point of a triangle is within rho of one of its pieces' centroids
         self.rho = ((radius / pieces) * (1 + 1e-9))[self.owner]
         self.radius = float(self.rho.max())
@@ -179,6 +183,14 @@ class _Search:
             q[s : s + BLOCK] = _closest_pairs(p[s : s + BLOCK], self.T, self.degenerate, faces[s : s + BLOCK])
         return np.sqrt(((q - p) ** 2).sum(axis=1)), q
 
+    def off_plane(self, p, faces, upper):
+        """Whether the planes of `faces` (k,) are no farther from points p (k, 3) than upper (k,),
+        a necessary condition for the triangles to be: most neighbours of the closest triangle
+        tilt away. The tolerance is far above the rounding of the plane distance."""
+        pl = self.plane[faces]
+        off = np.abs(_dot(pl[:, :3], p) + pl[:, 3])
+        return off <= upper * (1 + 1e-9) + 1e-12 * (self.scale + float(np.abs(p).max(initial=0.0)))
+
     def lower(self, p, pieces):
         """Lower bounds |p - c| - rho (k,) of the distances of points p (k, 3) to the triangles of
         `pieces` (k,)."""
@@ -191,7 +203,8 @@ def _lifted(p):
 
 def _within(search, p, bound):
     """Exact distance, closest point and face for points p (r, 3) known to be at most bound (r,)
-    from the mesh: every triangle one of whose pieces could hold a closer point is tested."""
+    from the mesh: every triangle one of whose pieces could hold a closer point, and whose plane
+    is near enough, is tested."""
     best = bound.copy()
     closest = np.zeros((len(p), 3))
     face = np.full(len(p), -1, dtype=np.int64)
@@ -215,6 +228,8 @@ def _within(search, p, bound):
         i, f = i[keep], search.owner[j[keep]]
         key = np.unique(i * len(search.T[0]) + f)
         i, f = key // len(search.T[0]), key % len(search.T[0])
+        near_plane = search.off_plane(p[ids[i]], f, best[ids[i]])
+        i, f = i[near_plane], f[near_plane]
         if i.size == 0:
             continue
         d, q = search.exact(p[ids[i]], f)
@@ -234,10 +249,10 @@ def _within(search, p, bound):
 def _fixed_candidates(search, p):
     """Exact distance (r,), closest point (r, 3), face (r,) and proven (r,) for points p (r, 3)
     from their NEIGHBOURS nearest pieces (in 4-d) within REACH * R: the first gives an upper bound
-    u, then every other triangle of the list that could be closer (|p - c| - rho <= u) is tested,
-    once. Proven where D - R >= the distance found for the farthest of them (or for REACH * R if
-    fewer are that near), so that no piece outside the list can hold a closer point; the rest need
-    `_within`."""
+    u, then every other triangle of the list that could be closer (|p - c| - rho <= u, and its
+    plane no farther than u) is tested, once. Proven where D - R >= the distance found for the
+    farthest of them (or for REACH * R if fewer are that near), so that no piece outside the list
+    can hold a closer point; the rest need `_within`."""
     n = len(search.owner)
     k = min(NEIGHBOURS, n)
     reach = REACH * search.radius
@@ -259,6 +274,8 @@ def _fixed_candidates(search, p):
         earlier = np.tril(np.ones((k, k), dtype=bool), -1)[1:]
         test &= ~((rest[:, :, None] == face[:, None, :]) & earlier).any(axis=2)
         i, j = np.nonzero(test)
+        near_plane = search.off_plane(p[i], rest[i, j], best[i])
+        i, j = i[near_plane], j[near_plane]
         if i.size:
             d = np.full(rest.shape, np.inf)
             d[i, j], q = search.exact(p[i], rest[i, j])
