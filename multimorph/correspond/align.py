@@ -1036,17 +1036,19 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False):
         params, fields = field_params(meshes, conformal, return_fields=True)
         if params is None:
             return (None, None) if return_fields else None
-        C = parallel_map(lambda k: transform_map(conformal[k], meshes[k][1], params=params[k]), len(meshes), big)
+        F0 = meshes[0][1]
+        # the first aligned conformal map in full, to locate in; of the others only the points
+        # that are located (a fold-free map of them is not needed)
+        C0 = transform_map(conformal[0], F0, params=params[0])
     except MultimorphError:
         return (None, None) if return_fields else None
-    F0 = meshes[0][1]
-    index = build_index(C[0], F0)
+    index = build_index(C0, F0)
     rotations = [np.eye(3)]
     for k in range(1, len(meshes)):
         Fk = meshes[k][1]
         pick = np.linspace(0, len(Fk.ravel()) - 1, min(Fk.size, ASSIST_POINTS)).astype(np.int64)
         v = np.unique(Fk.ravel()[pick])
-        face, bary = locate(C[0], F0, C[k][v], index=index)
+        face, bary = locate(C0, F0, stable_normalize(mobius(conformal[k][v], params[k])), index=index)
         A, B = maps[k][v], normalize(np.einsum("kj,kjc->kc", bary, maps[0][F0[face]]))
         # a rotation only: a boost would crowd the grid on one side of an area-preserving map,
         # and can fold its large triangles
