@@ -165,6 +165,13 @@ def _face_errors(GS, GF, P, shape, index_map, index_grid, diag, E, FE):
     return np.maximum(np.maximum(e_vertex, e_centroid), e_edge) / diag, length / diag
 
 
+def _zero_area_faces(P, GF, diag) -> int:
+    """How many faces of the remesh P (k, 3), GF (m, 3) have at most ZERO_AREA * diag**2 area."""
+    a, b, c = P[GF[:, 0]], P[GF[:, 1]], P[GF[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    return int(np.count_nonzero(area <= ZERO_AREA * diag**2))
+
+
 def _limit_marks(GS, GF, order, budget, E, FE, length):
     """The split edges for the worst faces `order` (sorted, worst first), as many of them as fit in
     `budget` new vertices (binary search over the count, since the closure adds edges).
@@ -296,21 +303,23 @@ def remesh(
 
         def both(i):
             Pi, sec = place(i)
-            return Pi, sec, *distances(i, Pi, index_grid)
+            return Pi, sec, *distances(i, Pi, index_grid), _zero_area_faces(Pi, GF, diag[i])
 
         def done(count):
             say("locate", count, N)
             say("distance", count, N)
 
-        P, measured = [], []
-        for i, (Pi, sec, result, sec_distance) in enumerate(parallel_map(both, N, parallel, done=done)):
+        P, measured, zero_area = [], [], []
+        for i, (Pi, sec, result, sec_distance, zero) in enumerate(parallel_map(both, N, parallel, done=done)):
             P.append(Pi)
             measured.append(result)
+            zero_area.append(zero)
             seconds[i]["locate"] += sec
             seconds[i]["distance"] += sec_distance
     else:
         P = []
-        for i, (Pi, sec) in enumerate(parallel_map(place, N, parallel, done=lambda count: say("locate", count, N))):
+        placed = parallel_map(place, N, parallel, done=lambda count: say("locate", count, N))
+        for i, (Pi, sec) in enumerate(placed):
             P.append(Pi)
             seconds[i]["locate"] += sec
         while True:
@@ -355,6 +364,7 @@ def remesh(
                 seconds[i]["refine"] += time.perf_counter() - t
             say("refine", rounds, 0)
         met = None if max_error is None else bool(met)
+        zero_area = [_zero_area_faces(P[i], GF, diag[i]) for i in range(N)]
 
     if measured is None:
         measured = measure(report_only=True)
@@ -362,8 +372,6 @@ def remesh(
     entries = []
     for i, (V, F, S) in enumerate(shapes):
         h, rms, _ = measured[i]
-        a, b, c = (P[i][GF[:, k]] for k in range(3))
-        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
         entries.append(
             {
                 "name": names[i],
@@ -374,7 +382,7 @@ def remesh(
                 "hausdorff": h / diag[i],
                 "rms": rms / diag[i],
                 "diagonal": diag[i],
-                "zero_area_faces": int(np.count_nonzero(area <= ZERO_AREA * diag[i] ** 2)),
+                "zero_area_faces": zero_area[i],
                 "seconds": {k: round(v, 4) for k, v in seconds[i].items()},
             }
         )
