@@ -27,6 +27,8 @@ neighbouring faces; sweeps of the same moves over all vertices finish it.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
@@ -676,12 +678,10 @@ def _balanced(S, F, target, axis, name):
         return S
 
 
-def _starts(V, F, H, twin, target, order, name):
+def _starts(V, F, H, twin, target, order, name, failures):
     """Starting maps (S (n, 3), axis (3,)), lazily, in the order they are tried: the band maps of
-    BLENDS that untangle, then the conformal map, then the band maps of RETRY_BLENDS. Raises
-    MeshTopologyError if the conformal start fails and no band map came before it. H, twin: the
-    mesh's half-edges (`_check_mesh`)."""
-    found = False
+    BLENDS that untangle, then the conformal map, then the band maps of RETRY_BLENDS. H, twin: the
+    mesh's half-edges (`_check_mesh`). Why a start failed is appended to the list `failures`."""
     for blend in BLENDS + ("conformal",) + RETRY_BLENDS:
         try:
             if blend == "conformal":
@@ -689,11 +689,9 @@ def _starts(V, F, H, twin, target, order, name):
             else:
                 S = foldfree.untangle(_band_map(V, F, H, twin, blend, order), F, name=name)
                 axis = S[np.argmax(S[:, 2])]
-        except MeshTopologyError:
-            if blend == "conformal" and not found:
-                raise
+        except MeshTopologyError as exc:
+            failures.append(exc)
             continue
-        found = True
         yield (S if blend == 0.0 else _balanced(S, F, target, axis, name)), axis
 
 
@@ -783,12 +781,23 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
     return S, d
 
 
-def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATIONS, name="mesh"):
+def _given(S, F, name, failures):
+    """The start S (n, 3) untangled, with the z axis, as the only item of a generator, or nothing
+    where it cannot be untangled (why is appended to the list `failures`)."""
+    try:
+        yield foldfree.untangle(S, F, name=name), np.array([0.0, 0.0, 1.0])
+    except MeshTopologyError as exc:
+        failures.append(exc)
+
+
+def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATIONS, name="mesh", fallback=False):
     """Fold-free area-preserving map of a closed genus-0 mesh V (n, 3), F (m, 3) onto the unit
     sphere: S (n, 3) unit vectors. S0 (n, 3), optional, is a starting map (default: `band_map`);
-    folds in it are untangled first. progress, optional, is called as progress(fraction), fraction
-    in [0, 1]. Iterates until the mean |log area ratio| is at most tol, or stops improving.
-    Every face of the result is positively oriented and its solid angles sum to 4π.
+    folds in it are untangled first. With fallback, an S0 that cannot be untangled, or from which
+    the runs end far from the goal, is followed by the starts used without S0. progress, optional,
+    is called as progress(fraction), fraction in [0, 1]. Iterates until the mean |log area ratio|
+    is at most tol, or stops improving. Every face of the result is positively oriented and its
+    solid angles sum to 4π.
 
     Where the steps end far from the goal (above RETRY_ABOVE), they stalled on a few blocked
     faces, and where that happens depends on the start and on round-off (a pin of aspect 30
@@ -805,13 +814,14 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
     area = np.maximum(area, 1e-12 * area.sum() / len(F))
     target = 4.0 * np.pi * area / area.sum()
     order = nested_dissection(V, F) if n >= ND_MIN_SIZE else None
-    if S0 is None:
-        starts = _starts(V, F, H, twin, target, order, name)
-    else:
+    failures = []
+    starts = _starts(V, F, H, twin, target, order, name, failures)
+    if S0 is not None:
         S = np.asarray(S0, dtype=np.float64)
         if S.shape != (n, 3) or not np.all(np.isfinite(S)) or np.any(np.linalg.norm(S, axis=1) == 0):
             raise ValueError(f"{name}: S0 must be finite and nonzero, of shape ({n}, 3)")
-        starts = iter([(foldfree.untangle(S, F, name=name), np.array([0.0, 0.0, 1.0]))])
+        given = _given(S, F, name, failures)
+        starts = itertools.chain(given, starts) if fallback else given
     report = (lambda f: None) if progress is None else progress
     report(0.0)
     color = foldfree.coloring(F, n)
@@ -824,18 +834,27 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
 
     for S, axis in starts:
         if abs(solid_angles(S, F).sum() - 4.0 * np.pi) > 1e-6 * 4.0 * np.pi:
-            raise MeshTopologyError(f"{name}: the starting map covers the sphere more than once")
+            failures.append(MeshTopologyError(f"{name}: the starting map covers the sphere more than once"))
+            continue
         # once more from where the run stopped: its first charts on the z axis, not the start's
         for first in (axis, np.array([0.0, 0.0, 1.0])):
             d0 = _distortion(S, F, target) if best is None else best[1]
-            S, d = _even_out(S, F, target, first, order, color, tol, max_iter, lambda d: advance(d, d0))
+            with np.errstate(divide="ignore", invalid="ignore"):  # a failing run is caught below
+                S, d = _even_out(S, F, target, first, order, color, tol, max_iter, lambda d: advance(d, d0))
             runs += 1
+            if not (np.isfinite(d) and np.all(foldfree.orientation(S, F) > 0.0)):
+                # a start too uneven for the steps' arithmetic (faces whose solid angle rounds to
+                # zero, as in the conformal map of a letter G): dropped, the next start follows
+                failures.append(MeshTopologyError(f"{name}: the area steps lost the map's bijectivity"))
+                break
             if best is None or d < best[1]:
                 best = (S, d)
             if best[1] <= RETRY_ABOVE or runs > RETRIES:
                 break
-        if best[1] <= RETRY_ABOVE or runs > RETRIES:
+        if best is not None and best[1] <= RETRY_ABOVE or runs > RETRIES:
             break
+    if best is None:
+        raise failures[-1]
     S = best[0]
     # every step above keeps the map fold-free; say so loudly if that ever failed
     if np.any(foldfree.orientation(S, F) <= 0.0) or abs(solid_angles(S, F).sum() - 4.0 * np.pi) > 1e-6 * 4.0 * np.pi:
