@@ -5,9 +5,10 @@ The ten Sumner lion poses share connectivity, so the true correspondence is know
 g lands at P_0[g] on pose 0, inside triangle f at barycentric b; the same f and b on pose k are
 where it should land there. Pose k is first made unrelated: its vertices and faces are shuffled
 and it is moved by a random rotation and translation, so nothing but its shape is shared. Each
-pose is embedded alone (multimorph.sphere.embed.embed, default method; conformally too, as
-make_compatible does for maps of another method), the maps are aligned (align_for_remesh,
---align auto unless given), remeshed at ico:5, and the distance |P_k[g] - truth| is
+pair is embedded as make_compatible embeds a set (compatible.embed_for_alignment: default method;
+with area maps and auto alignment, conformal maps first, aligned, as the area maps' starts), the
+maps are aligned (align_for_remesh, --align auto unless given), remeshed at ico:5, and the
+distance |P_k[g] - truth| is
 reported relative to pose k's bounding-box diagonal (in its original position): mean and 95th
 percentile over the grid vertices, without landmarks and with 8 landmarks (farthest-point
 samples of pose 0, the same vertices on pose k). Goals (issue 4): mean <= 6 % without landmarks,
@@ -31,11 +32,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from multimorph.correspond.align import DEFAULT_MODE, MODES, align_for_remesh, condition_map, fit_mobius, kabsch, transform_map
+from multimorph.correspond.compatible import embed_for_alignment
 from multimorph.correspond.landmarks import align_to_landmarks, farthest_points
 from multimorph.correspond.remesh import remesh
 from multimorph.mesh.distance import point_mesh_distance, sample_surface
 from multimorph.mesh.io import read
-from multimorph.sphere.embed import DEFAULT_METHOD, embed
+from multimorph.sphere.embed import DEFAULT_METHOD
 
 FOLDER = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "blendsets" / "sumner-lion-poses"
 GOAL_MEAN = {"none": 0.06, "8": 0.03}
@@ -113,12 +115,6 @@ def main():
     args = ap.parse_args()
     t_all = time.perf_counter()
     V0, F0 = read(FOLDER / f"{args.reference}.obj")
-    t = time.perf_counter()
-    S0, info0 = embed(V0, F0, method=args.method, return_info=True)
-    # as make_compatible does: maps of another method are aligned through the conformal maps
-    assist = args.method != "conformal"
-    C0 = embed(V0, F0, method="conformal") if assist else None
-    t_embed0 = time.perf_counter() - t
     marks0 = farthest_points(V0, LANDMARKS, start=int(np.argmax(np.linalg.norm(V0 - V0.mean(0), axis=1))))
     print(f"correspondence on Sumner's lion poses: {args.reference} vs lion-0k, shuffled and moved, "
           f"embedding '{args.method}', --align {args.align}, grid {args.grid}")
@@ -137,14 +133,15 @@ def main():
             raise SystemExit(f"{name}: does not share the faces of {args.reference}")
         diag = float(np.linalg.norm(Vk.max(0) - Vk.min(0)))
         Vm, Fm, perm, motion = unrelated(Vk, Fk, seed=100 + k)
-        t = time.perf_counter()
-        Sk, info = embed(Vm, Fm, method=args.method, return_info=True)
-        conformal = [C0, embed(Vm, Fm, method="conformal")] if assist else None
-        t_embed = time.perf_counter() - t
-        method = info["method"] + (f" > {info['fallback']}" if info.get("fallback") else "")
         meshes = [(V0, F0), (Vm, Fm)]
         t = time.perf_counter()
-        maps = align_for_remesh(meshes, [S0, Sk], args.align, conformal=conformal)
+        embedded, conformal, aligned = embed_for_alignment(meshes, [args.reference, name], method=args.method,
+                                                           align=args.align)
+        t_embed = time.perf_counter() - t
+        (S0, _), (Sk, info) = embedded
+        method = info["method"] + (f" > {info['fallback']}" if info.get("fallback") else "")
+        t = time.perf_counter()
+        maps = align_for_remesh(meshes, [S0, Sk], args.align, conformal=conformal, conformal_aligned=aligned)
         t_align = time.perf_counter() - t
         t = time.perf_counter()
         marked = align_to_landmarks([F0, Fm], maps, [marks0, perm[marks0]])
@@ -169,8 +166,8 @@ def main():
     print(f"  {'goal':10s} {'<= 6.00':>7s} {'':>15s}   {'<= 3.00':>7s}")
     print(f"\n  without landmarks: mean {100 * e0.mean():.2f} % ({'meets' if ok0 else 'misses'} <= 6 %); "
           f"with {LANDMARKS}: mean {100 * e1.mean():.2f} % ({'meets' if ok1 else 'misses'} <= 3 %)")
-    print(f"  total {time.perf_counter() - t_all:.1f} s (embedding {args.reference}: {t_embed0:.2f} s, "
-          f"{info0['method']}{' > ' + info0['fallback'] if info0.get('fallback') else ''})")
+    print(f"  total {time.perf_counter() - t_all:.1f} s ('embed s': both shapes of the pair, the reference embedded anew "
+          "for each, as its area map starts from the pair's aligned conformal maps)")
 
 
 if __name__ == "__main__":

@@ -191,6 +191,22 @@ def test_area_maps_of_two_lion_poses_take_the_rotation_their_conformal_factors_a
     assert polished < 0.08 < 0.1 < fitted
 
 
+def test_area_maps_started_from_the_aligned_conformal_maps_agree_better():
+    """compatible.embed_for_alignment: the two poses' area maps flowed from their conformal maps,
+    aligned by their fields, put a grid vertex nearer its true place than area maps made shape by
+    shape, through the same alignment (lion-03: 7.1 % -> 2.9 % at ico:3)."""
+    from multimorph.correspond.compatible import embed_for_alignment
+
+    lions, maps, conformal = lion_area_maps(3)
+    meshes = list(lions[:2])
+    own = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
+    embedded, starts, aligned = embed_for_alignment(meshes, ["reference", "pose"])
+    assert aligned and all(info["fallback"] is None and info["area_distortion"] <= 0.05 for _, info in embedded)
+    consistent = correspondence_error(
+        lions, align.align_for_remesh(meshes, [S for S, _ in embedded], conformal=starts, conformal_aligned=True))
+    assert consistent < 0.04 < 0.06 < own
+
+
 def test_warp_brings_two_lion_poses_closer_and_keeps_their_area_maps_even():
     """--align warp: after the rotation, the second area map is warped so that the conformal
     factors agree, then relaxed to equal area again: nearer the true correspondence than auto

@@ -182,6 +182,25 @@ def test_a_folded_map_is_never_returned(monkeypatch):
         multimorph.embed(V, F, method="conformal")
 
 
+def test_the_area_map_starts_from_a_given_map_or_from_its_own_starts():
+    """embed(start=...): the area map flows from the start (a rotated conformal map: its result
+    differs from the map made from the method's own starts); a start that cannot be untangled
+    (a mirror image) gives way to those starts. Other methods take no start."""
+    V, F = multimorph.read(MESHES / "genus0" / "spot.obj")
+    C = multimorph.embed(V, F, method="conformal")
+    R = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))[0]
+    R *= np.linalg.det(R)
+    own = multimorph.embed(V, F)
+    started, info = multimorph.embed(V, F, start=C @ R.T, return_info=True)
+    assert_bijective(started, F, len(V))
+    assert info["fallback"] is None and info["area_distortion"] <= 0.05
+    assert np.abs(started - own).max() > 0.1
+    mirrored = C * np.array([-1.0, 1.0, 1.0])
+    assert np.array_equal(multimorph.embed(V, F, start=mirrored), own)
+    with pytest.raises(MultimorphError, match="area method only"):
+        multimorph.embed(V, F, method="conformal", start=C)
+
+
 def test_a_map_covering_twice_is_refused(monkeypatch):
     V, F = samples.icosphere(2)
     # a map that wraps around twice (z -> z² in the plane) is not a bijection

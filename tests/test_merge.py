@@ -216,8 +216,12 @@ def test_merge_moves_every_shape_into_the_first_frame(turned_g):
     back = (W @ Rk.T + tk)[perm]  # vertex v of the G and its copy
     assert np.linalg.norm(back - V, axis=1).mean() < 0.03 * diag
     assert np.linalg.norm(W[perm] - V, axis=1).mean() > 0.3 * diag  # where the copy was
-    # the blend's halfway shape is the G, not an average of two placements
-    assert np.linalg.norm(ms.P.mean(axis=0).mean(axis=0) - V.mean(axis=0)) < 0.01 * diag
+    # the blend's halfway shape is the G, not an average of two placements: their area centroids
+    # (the supermesh's vertices crowd where the maps' edges cross, so vertex means differ)
+    from multimorph.correspond.align import surface_moments
+
+    halfway = surface_moments(ms.P.mean(axis=0), ms.F)[1]
+    assert np.linalg.norm(halfway - surface_moments(V, F)[1]) < 0.01 * diag
 
 
 def test_merge_without_alignment_keeps_the_input_placement(turned_g):

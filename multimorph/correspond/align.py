@@ -1011,7 +1011,33 @@ def _parallel(meshes) -> bool:
     return len(meshes) > 1 and sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
 
 
-def assisted_params(meshes, maps, conformal=None, return_fields=False):
+def conformal_starts(meshes, conformal) -> list[np.ndarray] | None:
+    """The shapes' conformal maps (N arrays (n_i, 3)) aligned by their fields (`field_params`), as
+    starts for area maps that agree: an area map flowed from the aligned conformal map of its
+    shape keeps most of the agreement (lion poses remeshed against the reference, mean distance
+    from the true correspondence: 8.0 % with area maps from their own starts, 4.8 % from these),
+    where area maps from starts made shape by shape differ by more than any rotation undoes.
+    None entries where a map cannot be moved; None if the fields cannot align them.
+    meshes: N pairs (V_i, F_i)."""
+    big = _parallel(meshes)
+    try:
+        C = parallel_map(lambda k: condition_map(stable_normalize(conformal[k]), meshes[k][1]), len(meshes), big)
+        params = field_params(meshes, C)
+    except MultimorphError:
+        return None
+    if params is None:
+        return None
+
+    def moved(k):
+        try:
+            return transform_map(C[k], meshes[k][1], params=params[k])
+        except MultimorphError:
+            return None
+
+    return parallel_map(moved, len(meshes), big)
+
+
+def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=False):
     """Rotation params (6,) (see `mobius`) per map for maps without a usable area field (area-preserving maps),
     fitted to the correspondence that the shapes' conformal maps give: each shape is embedded
     conformally as well (`sphere.embed`, method "conformal"), those maps are aligned by their area
@@ -1023,8 +1049,9 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False):
     fields, intrinsic) agree on the maps themselves, area by area (`_polish_rotation`; lion poses:
     mean distance from the true correspondence 10.2 % -> 7.4 %). None if the conformal maps cannot
     be made or aligned. conformal: the shapes' conformal maps, if already made (the embedding
-    stage makes them in its worker processes). With return_fields, also the N fields (n_i,) of the
-    conformal maps (None where there are no params)."""
+    stage makes them in its worker processes); aligned: they are aligned already
+    (`conformal_starts`), so their field search is not repeated. With return_fields, also the N
+    fields (n_i,) of the conformal maps (None where there are no params)."""
     from ..sphere.embed import embed
 
     try:
@@ -1033,7 +1060,11 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False):
         big = _parallel(meshes)
         given = conformal
         conformal = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]), len(meshes), big)
-        params, fields = field_params(meshes, conformal, return_fields=True)
+        if aligned:
+            params = [np.zeros(6)] * len(meshes)
+            fields = parallel_map(lambda k: area_field(*meshes[k], conformal[k])[2], len(meshes), big)
+        else:
+            params, fields = field_params(meshes, conformal, return_fields=True)
         if params is None:
             return (None, None) if return_fields else None
         F0 = meshes[0][1]
@@ -1178,7 +1209,7 @@ def rigid_motion(meshes, maps, level: int = 3) -> list[tuple[np.ndarray, np.ndar
 
 
 def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, names=None,
-                     return_motions: bool = False, conformal=None):
+                     return_motions: bool = False, conformal=None, conformal_aligned: bool = False):
     """The one call before `remesh(meshes, maps, ...)`: rigid alignment of the shapes (with scale,
     which only steers the maps), then `align_maps`, then, given landmarks (N index arrays of equal
     length), the landmark warp. meshes: N pairs (V_i, F_i); maps: N fold-free sphere maps S_i.
@@ -1187,8 +1218,9 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     consistently with the maps (`rigid_motion`; identities for mode "none"), which a blend of the
     shapes needs: corresponding points must be near each other in space, not only on the sphere.
     conformal: optional conformal maps of the shapes when `maps` are not conformal (area maps):
-    auto alignment then goes through them (`assisted_params`) instead of the maps' own fields."""
-    maps = _align_for_remesh(meshes, maps, mode, landmarks, names, conformal)
+    auto alignment then goes through them (`assisted_params`) instead of the maps' own fields;
+    conformal_aligned: those are aligned already (`conformal_starts`)."""
+    maps = _align_for_remesh(meshes, maps, mode, landmarks, names, conformal, conformal_aligned)
     if not return_motions:
         return maps
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
@@ -1197,7 +1229,7 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     return maps, rigid_motion(meshes, maps)
 
 
-def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None):
+def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conformal_aligned=False):
     if mode not in MODES:
         raise MultimorphError(f"align: unknown mode '{mode}'; use one of {', '.join(MODES)}")
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
@@ -1210,7 +1242,7 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None):
         if conformal is not None and ASSIST:
             # the maps are known not to be conformal: what is left of an area map's field (an
             # uneven one of a limbed shape has some) says nothing about where its parts are
-            field, fields = assisted_params(meshes, maps, conformal, return_fields=True)
+            field, fields = assisted_params(meshes, maps, conformal, return_fields=True, aligned=conformal_aligned)
         else:
             # conformal maps: their area fields align them, intrinsically; no rigid frame to get wrong
             field = field_params(meshes, maps)

@@ -16,7 +16,7 @@ from ..mesh.check import require_sphere_topology
 from ..mesh.io import read
 from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
-from .align import DEFAULT_MODE, align_for_remesh
+from .align import DEFAULT_MODE, align_for_remesh, conformal_starts
 from .grids import DEFAULT_GRID
 from .landmarks import read_landmarks
 from .morphset import MorphSet, load_morphset
@@ -40,18 +40,42 @@ def unique_names(paths) -> list[str]:
 
 
 def _embed_job(job):
-    V, F, method, name = job
-    return embed(V, F, method=method, return_info=True, name=name)
+    V, F, method, name, start = job
+    return embed(V, F, method=method, return_info=True, name=name, start=start)
 
 
-def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, methods=None):
+def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, methods=None, starts=None,
+              counted=(0, None)):
     """Sphere maps of N meshes, in parallel worker processes when that pays; methods: one method
-    per mesh instead of `method` for all. Returns N pairs (S_i (n_i, 3), info dict)."""
+    per mesh instead of `method` for all; starts: N maps (or None) the area method starts from
+    (see `embed`). progress(stage, done, total) counts from counted[0] of counted[1] (default
+    N) jobs. Returns N pairs (S_i (n_i, 3), info dict)."""
     methods = [method] * len(meshes) if methods is None else list(methods)
-    jobs = [(V, F, m, name) for (V, F), name, m in zip(meshes, names, methods)]
+    starts = [None] * len(meshes) if starts is None else list(starts)
+    jobs = [(V, F, m, name, s) for (V, F), name, m, s in zip(meshes, names, methods, starts)]
     parallel = sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
-    done = (lambda count: progress("embed", count, len(jobs))) if progress else None
+    first, total = counted[0], counted[1] or len(jobs)
+    done = (lambda count: progress("embed", first + count, total)) if progress else None
     return parallel_map(lambda i: _embed_job(jobs[i]), len(jobs), parallel=parallel, done=done, workers=workers)
+
+
+def embed_for_alignment(meshes, names, method=DEFAULT_METHOD, align=DEFAULT_MODE, workers=None, progress=None):
+    """The sphere maps make_compatible aligns: N pairs (S_i, info), and the shapes' conformal maps
+    (N arrays) where the alignment goes through them (area maps, align "auto" or "warp"), else
+    None, and whether those are aligned already. Then the conformal maps come first, are aligned
+    by their fields, and start the area maps (`align.conformal_starts`), so that the area maps
+    agree as their shapes do."""
+    if not (align in ("auto", "warp") and method == "area"):
+        return embed_all(meshes, names, method=method, workers=workers, progress=progress), None, False
+    N = len(meshes)
+    conformal = [S for S, _ in embed_all(meshes, names, method="conformal", workers=workers, progress=progress,
+                                         counted=(0, 2 * N))]
+    starts = conformal_starts(meshes, conformal)
+    embedded = embed_all(meshes, names, method=method, workers=workers, progress=progress, starts=starts,
+                         counted=(N, 2 * N))
+    if starts is not None and all(S is not None for S in starts):
+        return embedded, starts, True
+    return embedded, conformal, False
 
 
 def make_compatible(
@@ -83,21 +107,14 @@ def make_compatible(
         raise MultimorphError("at least two shapes are needed to make a compatible set")
     seconds = {}
     start = time.perf_counter()
-    # auto alignment of area maps goes through conformal maps (align.assisted_params): made here,
-    # in the same worker processes
-    assist = align == "auto" and embed_method == "area"
-    jobs = meshes + meshes if assist else meshes
-    embedded = embed_all(jobs, names + names if assist else names, method=embed_method, workers=workers,
-                         progress=progress, methods=[embed_method] * len(meshes) + ["conformal"] * len(meshes)
-                         if assist else None)
-    conformal = [S for S, _ in embedded[len(meshes):]] if assist else None
-    embedded = embedded[: len(meshes)]
+    embedded, conformal, aligned = embed_for_alignment(meshes, names, method=embed_method, align=align,
+                                                       workers=workers, progress=progress)
     maps = [S for S, _ in embedded]
     seconds["embed"] = time.perf_counter() - start
 
     start = time.perf_counter()
     maps, motions = align_for_remesh(meshes, maps, mode=align, landmarks=landmarks, names=names,
-                                     return_motions=True, conformal=conformal)
+                                     return_motions=True, conformal=conformal, conformal_aligned=aligned)
     # every shape into the first's frame, as the maps pair them, for remesh and merge alike: a
     # blend averages positions. Merge stays exact: a moved input is the same surface.
     meshes = [(V @ R.T + t, F) for (V, F), (R, t) in zip(meshes, motions)]

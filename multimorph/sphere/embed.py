@@ -20,10 +20,10 @@ from . import quality
 COVERAGE_TOLERANCE = 1e-6
 
 
-def _area(V, F, progress=None, name="mesh"):
+def _area(V, F, progress=None, name="mesh", start=None):
     from .authalic import area_map
 
-    return area_map(V, F, progress=progress, name=name), {}
+    return area_map(V, F, S0=start, progress=progress, name=name, fallback=True), {}
 
 
 def _conformal(V, F, progress=None, name="mesh"):
@@ -38,7 +38,8 @@ def _tutte(V, F, progress=None, name="mesh"):
     return tutte_map(V, F)
 
 
-# name -> function (V, F, progress, name) -> (S, info); name is the mesh's, for error messages
+# name -> function (V, F, progress, name) -> (S, info); name is the mesh's, for error messages;
+# the area method also takes a start (see `embed`)
 METHODS = {
     "area": _area,
     "conformal": _conformal,
@@ -116,10 +117,10 @@ def _repaired(S, F, name):
     return fixed, check_map(fixed, F)
 
 
-def _run(method, V, F, progress=None, name="mesh"):
+def _run(method, V, F, progress=None, name="mesh", start=None):
     """(S, info, problem): the method's map, its info, and why it is not valid (None if it is)."""
     try:
-        out = METHODS[method](V, F, progress=progress, name=name)
+        out = METHODS[method](V, F, progress=progress, name=name, **({} if start is None else {"start": start}))
     except MultimorphError as exc:
         return None, {}, str(exc)
     S, info = out if isinstance(out, tuple) else (out, {})
@@ -127,13 +128,17 @@ def _run(method, V, F, progress=None, name="mesh"):
     return S, dict(info), check_map(S, F)
 
 
-def embed(V, F, method: str = DEFAULT_METHOD, return_info: bool = False, name: str = "mesh", progress=None):
+def embed(V, F, method: str = DEFAULT_METHOD, return_info: bool = False, name: str = "mesh", progress=None,
+          start=None):
     """Map a closed genus-0 mesh onto the unit sphere, bijectively.
 
     V (n, 3) float, F (m, 3) int, counter-clockwise seen from outside. method: one of METHODS
     ("area": area-preserving, the default; "conformal": angle-preserving; "tutte": the
     barycentric baseline). progress, optional, is called with a fraction in [0, 1] by the methods
-    that iterate (area). Returns S (n, 3) float64 unit vectors in the vertex order of V; with
+    that iterate (area). start (n, 3), optional, for the area method only: a sphere map of the
+    mesh to start from (e.g. its conformal map aligned to another shape's, so that their area
+    maps come out alike); where it cannot be untangled or ends far from equal area, the
+    method's own starts follow. Returns S (n, 3) float64 unit vectors in the vertex order of V; with
     return_info also a dict: method, fallback (None or what produced the map instead), folds,
     coverage_error, angle_distortion_mean_deg, angle_distortion_max_deg, area_distortion (mean
     |log area ratio|), seconds, and the details of the method that made the map. Raises
@@ -141,11 +146,13 @@ def embed(V, F, method: str = DEFAULT_METHOD, return_info: bool = False, name: s
     could be made."""
     if method not in METHODS:
         raise MultimorphError(f"{name}: unknown embedding method '{method}'; use one of {', '.join(METHODS)}")
-    start = time.perf_counter()
+    if start is not None and method != "area":
+        raise MultimorphError(f"{name}: a start map is used by the area method only, not by '{method}'")
+    began = time.perf_counter()
     V, F = _require_mesh(V, F, name)
     tried = []
     fallback = None
-    S, info, problem = _run(method, V, F, progress, name)
+    S, info, problem = _run(method, V, F, progress, name, start)
     if problem is not None:
         tried.append(f"{method}: {problem}")
         S, problem = _repaired(S, F, name)
@@ -168,7 +175,7 @@ def embed(V, F, method: str = DEFAULT_METHOD, return_info: bool = False, name: s
             f"{name}: no fold-free sphere map could be made ({'; '.join(tried)}); "
             "check the mesh for degenerate or self-intersecting faces"
         )
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - began
     if not return_info:
         return S
     report = quality.report(V, F, S)
