@@ -11,7 +11,8 @@ maps are aligned (align_for_remesh, --align auto unless given), remeshed at ico:
 distance |P_k[g] - truth| is
 reported relative to pose k's bounding-box diagonal (in its original position): mean and 95th
 percentile over the grid vertices, without landmarks and with 8 landmarks (farthest-point
-samples of pose 0, the same vertices on pose k). Goals (issue 4): mean <= 6 % without landmarks,
+samples of pose 0, the same vertices on pose k; align_for_remesh with landmarks, whose time,
+alignment included, is 'marks s'). Goals (issue 4): mean <= 6 % without landmarks,
 <= 3 % with 8.
 
 For reference, the "oracle" column aligns the maps by the Möbius map fitted to the true vertex
@@ -33,7 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from multimorph.correspond.align import DEFAULT_MODE, MODES, align_for_remesh, condition_map, fit_mobius, kabsch, transform_map
 from multimorph.correspond.compatible import embed_for_alignment
-from multimorph.correspond.landmarks import align_to_landmarks, farthest_points
+from multimorph.correspond.landmarks import farthest_points
 from multimorph.correspond.remesh import remesh
 from multimorph.mesh.distance import point_mesh_distance, sample_surface
 from multimorph.mesh.io import read
@@ -144,7 +145,8 @@ def main():
         maps = align_for_remesh(meshes, [S0, Sk], args.align, conformal=conformal, conformal_aligned=aligned)
         t_align = time.perf_counter() - t
         t = time.perf_counter()
-        marked = align_to_landmarks([F0, Fm], maps, [marks0, perm[marks0]])
+        marked = align_for_remesh(meshes, [S0, Sk], args.align, landmarks=[marks0, perm[marks0]], conformal=conformal,
+                                  conformal_aligned=aligned)
         t_marks = time.perf_counter() - t
         out = []
         # the surface measure for the two alignments, not for the oracle
