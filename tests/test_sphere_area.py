@@ -172,6 +172,26 @@ def test_the_most_even_of_the_runs_is_kept(monkeypatch):
     assert np.array_equal(S, best[1])
 
 
+def test_a_degenerate_start_gives_way_to_the_own_starts_without_untangling(monkeypatch):
+    """fallback=True: a start squeezed into a point (every face flatter than untangling accepts)
+    is passed over at once, and the map is the one the own starts give, bit for bit."""
+    V, F = ellipsoid((1.0, 1.0, 3.0), 3)
+    squeezed = V / np.linalg.norm(V, axis=1, keepdims=True) * 1e-9 + np.array([0.0, 0.0, 1.0])
+    untangled = []
+    untangle = authalic.foldfree.untangle
+
+    def recording(S, F, **kw):
+        untangled.append(S)
+        return untangle(S, F, **kw)
+
+    monkeypatch.setattr(authalic.foldfree, "untangle", recording)
+    S = area_map(V, F, S0=squeezed, fallback=True)
+    assert not any(np.array_equal(X, squeezed) for X in untangled)
+    assert np.array_equal(S, area_map(V, F))
+    with pytest.raises(MeshTopologyError):
+        area_map(V, F, S0=squeezed)
+
+
 def test_start_map_is_used_and_repaired():
     V, F = ellipsoid((1.0, 1.0, 3.0), 3)
     S0 = V / np.linalg.norm(V, axis=1, keepdims=True)

@@ -75,6 +75,9 @@ BLENDS = (0.0, 0.5, 1.0)
 RETRY_BLENDS = (0.75,)
 RETRY_ABOVE = 0.05
 RETRIES = 3
+# a given start (area_map's S0, with fallback) is passed over if more of its faces than this are
+# folded or flatter than `foldfree.untangle` accepts
+GIVEN_MAX_FLAT = 0.01
 
 
 # ---------------------------------------------------------------- small geometry helpers
@@ -781,9 +784,15 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
     return S, d
 
 
-def _given(S, F, name, failures):
+def _given(S, F, name, failures, fallback):
     """The start S (n, 3) untangled, with the z axis, as the only item of a generator, or nothing
-    where it cannot be untangled (why is appended to the list `failures`)."""
+    where it cannot be untangled (why is appended to the list `failures`). With fallback, a start
+    of which more than GIVEN_MAX_FLAT of the faces are folded or flatter than untangling accepts
+    is passed over at once: it would be rebuilt rather than repaired (the conformal map of a glass
+    at 50k vertices: 22 % of its faces, 7 s of untangling that fails)."""
+    if fallback and np.mean(foldfree.orientation(S, F) <= foldfree._min_det(F)) > GIVEN_MAX_FLAT:
+        failures.append(MeshTopologyError(f"{name}: the starting map is degenerate on too many faces"))
+        return
     try:
         yield foldfree.untangle(S, F, name=name), np.array([0.0, 0.0, 1.0])
     except MeshTopologyError as exc:
@@ -820,7 +829,7 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         S = np.asarray(S0, dtype=np.float64)
         if S.shape != (n, 3) or not np.all(np.isfinite(S)) or np.any(np.linalg.norm(S, axis=1) == 0):
             raise ValueError(f"{name}: S0 must be finite and nonzero, of shape ({n}, 3)")
-        given = _given(S, F, name, failures)
+        given = _given(S, F, name, failures, fallback)
         starts = itertools.chain(given, starts) if fallback else given
     report = (lambda f: None) if progress is None else progress
     report(0.0)
