@@ -196,8 +196,8 @@ def bench_time(quick=False):
     t_remesh = time.perf_counter() - t
     without = t_align + t_remesh
     print(f"  without embedding: {without:6.2f} s (align {t_align:.2f} given the aligned conformal maps, remesh "
-          f"{t_remesh:.2f}: locating and placing all grid points {t_locate:.2f}, the rest the distances of the "
-          f"report); goal <= {GOAL_WITHOUT:.0f} s for 8: "
+          f"{t_remesh:.2f}, in worker processes, with the report's distances; locating and placing all grid points "
+          f"alone, one mesh after another: {t_locate:.2f}); goal <= {GOAL_WITHOUT:.0f} s for 8: "
           f"{'meets' if without <= GOAL_WITHOUT and count == 8 else 'misses' if count == 8 else 'partial run'}")
     print(f"  point location: {t_locate / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
 
