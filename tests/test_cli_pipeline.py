@@ -120,6 +120,12 @@ def test_embedding_in_worker_processes_gives_the_serial_maps(monkeypatch):
     assert stages == [("embed", 1, 2), ("embed", 2, 2)]
     for (S1, _), (S2, _) in zip(serial, parallel):
         np.testing.assert_array_equal(S1, S2)
+    # area maps aligned through conformal maps: those first, then the area maps, counted as one stage
+    stages.clear()
+    embedded, conformal, aligned = compatible.embed_for_alignment(shapes, ["a", "b"], workers=2,
+                                                                  progress=lambda *a: stages.append(a))
+    assert stages == [("embed", k, 4) for k in (1, 2, 3, 4)]
+    assert aligned and len(conformal) == 2 and all(info["method"] == "area" for _, info in embedded)
 
 
 def test_merge_command_keeps_every_moved_input_exactly(tmp_path, capsys):

@@ -44,15 +44,12 @@ def _embed_job(job):
     return embed(V, F, method=method, return_info=True, name=name, start=start)
 
 
-def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, methods=None, starts=None,
-              counted=(0, None)):
-    """Sphere maps of N meshes, in parallel worker processes when that pays; methods: one method
-    per mesh instead of `method` for all; starts: N maps (or None) the area method starts from
-    (see `embed`). progress(stage, done, total) counts from counted[0] of counted[1] (default
-    N) jobs. Returns N pairs (S_i (n_i, 3), info dict)."""
-    methods = [method] * len(meshes) if methods is None else list(methods)
+def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, starts=None, counted=(0, None)):
+    """Sphere maps of N meshes by `method`, in parallel worker processes when that pays; starts: N
+    maps (or None) the area method starts from (see `embed`). progress(stage, done, total) counts
+    from counted[0] of counted[1] (default N) jobs. Returns N pairs (S_i (n_i, 3), info dict)."""
     starts = [None] * len(meshes) if starts is None else list(starts)
-    jobs = [(V, F, m, name, s) for (V, F), name, m, s in zip(meshes, names, methods, starts)]
+    jobs = [(V, F, method, name, s) for (V, F), name, s in zip(meshes, names, starts)]
     parallel = sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
     first, total = counted[0], counted[1] or len(jobs)
     done = (lambda count: progress("embed", first + count, total)) if progress else None
