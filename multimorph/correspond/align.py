@@ -115,6 +115,10 @@ FIELD_PICK_LEVEL = 4  # the grid (2562 points) that picks among the locally refi
 FIELD_SMOOTHING = 10  # halving steps towards the ring average
 FIELD_POLISH_NFEV = 30
 POLISH_STEP = 1e-4  # radians, the rotation's central differences on fixed triangles: far below the vertex spacing
+# relative step (radians, for rotations of about 1 rad) that ends the polish: with the default 1e-8 a
+# sixth of the evaluations shrank steps below 1e-5 degrees (8 samples of 50k vertices: 159 -> 132
+# evaluations; 9 lion poses' correspondence 4.82 -> 4.79 %)
+POLISH_XTOL = 1e-5
 ASSIST = True  # maps without an area field are aligned through the shapes' conformal maps
 ASSIST_POINTS = 4000  # vertices per shape whose conformal partners fit its map
 FIELD_FIT_POINTS = 4000
@@ -388,6 +392,13 @@ def _folds(S, F):
     return np.einsum("ij,ij->i", a, np.cross(b, c)) <= 0.0
 
 
+def _both_dets(S, F) -> tuple[np.ndarray, np.ndarray]:
+    """`orientation` (m,) and the plain a . (b x c) (m,) that `_folds` tests, bit for bit, from
+    one gather of the corners: the checks of every moved map need both."""
+    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
+    return np.einsum("ij,ij->i", a, np.cross(b - a, c - a)), np.einsum("ij,ij->i", a, np.cross(b, c))
+
+
 def orientation(S, F) -> np.ndarray:
     """det[a, b, c] of every face (m,) of the map S (n, 3), computed as a . ((b - a) x (c - a)):
     equal to a . (b x c) in exact arithmetic, but accurate relative to the triangle's size, where
@@ -462,7 +473,8 @@ def stable_normalize(X) -> np.ndarray:
 def is_fold_free(S, F) -> bool:
     """Whether every face of the map S (n, 3), F (m, 3) is positively oriented, by `orientation`
     and by the plain a . (b x c) that later stages check, also after S is normalized once more."""
-    return not ((orientation(S, F) <= 0).any() or _folds(S, F).any() or _folds(normalize(S), F).any())
+    stable, plain = _both_dets(S, F)
+    return not ((stable <= 0).any() or (plain <= 0).any() or _folds(normalize(S), F).any())
 
 
 def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.ndarray:
@@ -487,7 +499,8 @@ def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.n
 
     S = np.asarray(S, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
-    small = (orientation(S, F) < min_det) | _folds(S, F)
+    stable, plain = _both_dets(S, F)
+    small = (stable < min_det) | (plain <= 0.0)
     if not small.any():
         return S
     n = len(S)
@@ -520,8 +533,8 @@ def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.n
         if len(free):
             K = (sp.diags(deg[free]) - A[free][:, free]).tocsc()
             T[free] = stable_normalize(sla.splu(K).solve(np.ascontiguousarray(A[free][:, fixed] @ S[fixed])))
-        d = float(orientation(T, F).min())
-        fold_free = not _folds(T, F).any()
+        stable, plain = _both_dets(T, F)
+        d, fold_free = float(stable.min()), not (plain <= 0.0).any()
         fits[r] = (T, d, fold_free)
         return d >= min_det and fold_free
 
@@ -604,18 +617,18 @@ def repair_map(S, F, name="map", pinned=None) -> np.ndarray:
     """S (n, 3) normalized stably, its sub-precision triangles re-embedded (`condition_map`), and
     what still folds untangled locally (`foldfree.untangle`, unless pinned vertices are given).
     Raises MultimorphError if folds remain."""
-    X = condition_map(stable_normalize(S), F, pinned)
-    for _ in range(UNTANGLE_ROUNDS):
-        if is_fold_free(X, F) or pinned is not None:
-            break
-        from ..sphere.foldfree import untangle
+    from ..sphere.foldfree import untangle
 
+    X = condition_map(stable_normalize(S), F, pinned)
+    rounds = 0 if pinned is None else UNTANGLE_ROUNDS
+    while not is_fold_free(X, F):
+        if rounds == UNTANGLE_ROUNDS:
+            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired")
+        rounds += 1
         try:
             X = condition_map(stable_normalize(untangle(X, F, name=name)), F)
         except MultimorphError as exc:
             raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired ({exc})") from None
-    if not is_fold_free(X, F):
-        raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired")
     return X
 
 
@@ -935,7 +948,8 @@ def _polish_rotation(R, ref, shape):
         return np.stack([(shape.at(face, points(x + e)) - shape.at(face, points(x - e))) / (2 * POLISH_STEP)
                          for e in step], axis=1)
 
-    x = least_squares(residual, Rotation.from_matrix(R).as_rotvec(), jac=jacobian, max_nfev=FIELD_POLISH_NFEV).x
+    x = least_squares(residual, Rotation.from_matrix(R).as_rotvec(), jac=jacobian, max_nfev=FIELD_POLISH_NFEV,
+                      xtol=POLISH_XTOL).x
     return Rotation.from_rotvec(x).as_matrix()
 
 
@@ -1049,8 +1063,8 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=F
     fields, intrinsic) agree on the maps themselves, area by area (`_polish_rotation`; lion poses:
     mean distance from the true correspondence 10.2 % -> 7.4 %). None if the conformal maps cannot
     be made or aligned. conformal: the shapes' conformal maps, if already made (the embedding
-    stage makes them in its worker processes); aligned: they are aligned already
-    (`conformal_starts`), so their field search is not repeated. With return_fields, also the N
+    stage makes them in its worker processes); aligned: they are conditioned and aligned already
+    (`conformal_starts`), so neither is repeated. With return_fields, also the N
     fields (n_i,) of the conformal maps (None where there are no params)."""
     from ..sphere.embed import embed
 
@@ -1058,19 +1072,23 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=F
         if conformal is None:
             conformal = [embed(V, F, method="conformal") for V, F in meshes]
         big = _parallel(meshes)
-        given = conformal
-        conformal = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]), len(meshes), big)
+        F0 = meshes[0][1]
         if aligned:
+            # conditioned and moved by `conformal_starts` (conditioning them again would cost a
+            # failed try on each map whose limb tips are finer than any fit can lift)
             params = [np.zeros(6)] * len(meshes)
             fields = parallel_map(lambda k: area_field(*meshes[k], conformal[k])[2], len(meshes), big)
+            C0 = conformal[0]
         else:
+            given = conformal
+            conformal = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]),
+                                     len(meshes), big)
             params, fields = field_params(meshes, conformal, return_fields=True)
-        if params is None:
-            return (None, None) if return_fields else None
-        F0 = meshes[0][1]
-        # the first aligned conformal map in full, to locate in; of the others only the points
-        # that are located (a fold-free map of them is not needed)
-        C0 = transform_map(conformal[0], F0, params=params[0])
+            if params is None:
+                return (None, None) if return_fields else None
+            # the first aligned conformal map in full, to locate in; of the others only the
+            # points that are located (a fold-free map of them is not needed)
+            C0 = transform_map(conformal[0], F0, params=params[0])
     except MultimorphError:
         return (None, None) if return_fields else None
     index = build_index(C0, F0)
@@ -1237,8 +1255,9 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conf
         return [stable_normalize(S) for S in maps]
     field = fields = None
     if mode in ("auto", "warp") and len(meshes) > 1:
-        maps = [stable_normalize(S) for S in maps]
-        maps = [condition_map(S, F) for (_, F), S in zip(meshes, maps)]
+        given = maps
+        maps = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]), len(given),
+                            _parallel(meshes))
         if conformal is not None and ASSIST:
             # the maps are known not to be conformal: what is left of an area map's field (an
             # uneven one of a limbed shape has some) says nothing about where its parts are
