@@ -190,6 +190,23 @@ def test_remesh_rejects_bad_maps(shapes):
         remesh(meshes[:1], maps[:1], grid="ico:1", max_error=0)
 
 
+def test_maps_checked_in_worker_processes_are_refused_by_name(shapes, monkeypatch):
+    """Large sets check their maps in worker processes: the error is the same, for the first
+    shape whose map folds."""
+    # the package exports the function remesh under the module's name
+    monkeypatch.setattr(sys.modules["multimorph.correspond.remesh"], "PARALLEL_MIN_POINTS", 0)
+    meshes, maps = shapes
+    folded = [S.copy() for S in maps]
+    for k in (1, 2):
+        F = meshes[k][1]
+        folded[k][F[0, 0]] = -folded[k][F[0, 0]]
+    names = [f"s{k}" for k in range(len(meshes))]
+    with pytest.raises(MeshTopologyError, match=r"^s1 \(sphere map\): \d+ of \d+ faces are folded"):
+        remesh(meshes, folded, grid="ico:1", names=names)
+    ms, _ = remesh(meshes, maps, grid="ico:1", names=names)
+    assert ms.names == names
+
+
 def test_progress_is_reported(shapes):
     meshes, maps = shapes
     events = []

@@ -129,7 +129,7 @@ def _bisect(S, F, E, FE, local, split):
 def _check_inputs(meshes, maps, names):
     if len(meshes) == 0:
         raise MultimorphError("remesh: no shapes given")
-    return check_shapes("remesh", meshes, maps, names)
+    return check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS)
 
 
 def _face_max(index, values, size):
