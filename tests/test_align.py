@@ -191,20 +191,53 @@ def test_area_maps_of_two_lion_poses_take_the_rotation_their_conformal_factors_a
     assert polished < 0.08 < 0.1 < fitted
 
 
+@functools.lru_cache(maxsize=None)
+def lion_consistent_maps(pose):
+    """lion_pair(pose) embedded as make_compatible embeds a set (`embed_for_alignment`)."""
+    from multimorph.correspond.compatible import embed_for_alignment
+
+    lions = lion_pair(pose)
+    return lions, embed_for_alignment(list(lions[:2]), ["reference", "pose"])
+
+
 def test_area_maps_started_from_the_aligned_conformal_maps_agree_better():
     """compatible.embed_for_alignment: the two poses' area maps flowed from their conformal maps,
     aligned by their fields, put a grid vertex nearer its true place than area maps made shape by
     shape, through the same alignment (lion-03: 7.1 % -> 2.9 % at ico:3)."""
-    from multimorph.correspond.compatible import embed_for_alignment
-
     lions, maps, conformal = lion_area_maps(3)
     meshes = list(lions[:2])
     own = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
-    embedded, starts, aligned = embed_for_alignment(meshes, ["reference", "pose"])
+    _, (embedded, starts, aligned) = lion_consistent_maps(3)
     assert aligned and all(info["fallback"] is None and info["area_distortion"] <= 0.05 for _, info in embedded)
     consistent = correspondence_error(
         lions, align.align_for_remesh(meshes, [S for S, _ in embedded], conformal=starts, conformal_aligned=True))
     assert consistent < 0.04 < 0.06 < own
+
+
+def test_landmarks_move_maps_aligned_through_their_fields_by_the_warp_alone():
+    """With 8 landmarks after the alignment through the fields, only the warp moves the maps: it
+    makes the landmarks coincide and keeps the agreement the fields found, which a rotation and a
+    Möbius map fitted to the landmarks first partly undo (lion-03 at ico:3: 2.7 % against 3.3 %)."""
+    from multimorph.correspond.landmarks import align_to_landmarks, farthest_points
+
+    lions, (embedded, starts, _) = lion_consistent_maps(3)
+    (V0, F0), (W, G) = lions[:2]
+    perm = moved(*read(LIONS / "lion-03.obj"), 4)[2]  # lion_pair's shuffle: vertex v is perm[v]
+    marks = farthest_points(V0, 8, start=int(np.argmax(np.linalg.norm(V0 - V0.mean(axis=0), axis=1))))
+    landmarks = [marks, perm[marks]]
+    maps = align.align_for_remesh([(V0, F0), (W, G)], [S for S, _ in embedded], conformal=starts,
+                                  conformal_aligned=True)
+    warped = align_to_landmarks([F0, G], maps, landmarks, aligned=True)
+    fitted = align_to_landmarks([F0, G], maps, landmarks)
+    for out in (warped, fitted):
+        assert np.array_equal(out[0][marks], out[1][perm[marks]])
+        for S, F in zip(out, (F0, G)):
+            assert_fold_free(S, F)
+    assert correspondence_error(lions, warped) < 0.03 < correspondence_error(lions, fitted)
+    # the same as align_for_remesh with the landmarks
+    marked = align.align_for_remesh([(V0, F0), (W, G)], [S for S, _ in embedded], landmarks=landmarks,
+                                    conformal=starts, conformal_aligned=True)
+    assert all(np.array_equal(a, b) for a, b in zip(marked, warped))
 
 
 def test_warp_brings_two_lion_poses_closer_and_keeps_their_area_maps_even():

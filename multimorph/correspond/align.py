@@ -1276,9 +1276,10 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conf
         if landmarks is not None:
             from .landmarks import align_to_landmarks
 
-            # maps aligned through their fields agree already beyond what a Möbius map fitted to
-            # a few landmarks adds: the warp alone moves them (lions, 8 landmarks: 4.73 -> 4.50 %)
-            out = align_to_landmarks([F for _, F in meshes], out, landmarks, names=names, mobius=False)
+            # maps aligned through their fields agree already beyond what a rotation or Möbius map
+            # fitted to a few landmarks adds: the warp alone moves them (lion poses, 8 landmarks:
+            # 4.73 % with both fits, 4.46 % with the rotation, 4.11 % with neither)
+            out = align_to_landmarks([F for _, F in meshes], out, landmarks, names=names, aligned=True)
         return out
     transforms = rigid_align(meshes, scale=True) if mode != "none" else None
     aligned = meshes if transforms is None else [(apply_rigid(V, tr), F) for (V, F), tr in zip(meshes, transforms)]

@@ -491,12 +491,14 @@ def landmark_targets(maps, landmarks) -> np.ndarray:
     return normalize(M)
 
 
-def align_to_landmarks(faces, maps, landmarks, names=None, mobius=True) -> list[np.ndarray]:
+def align_to_landmarks(faces, maps, landmarks, names=None, aligned=False) -> list[np.ndarray]:
     """Make the landmarks coincide exactly: faces (N arrays F_i (m_i, 3)), maps (N fold-free S_i
     (n_i, 3)), landmarks (N index arrays (L,)). Each map is first rotated (Kabsch) onto the
-    landmarks' mean positions, then, with mobius and at least 4 landmarks, moved by the Möbius map
-    that fits them best where that brings them closer, and finally warped so that they land on
-    their mean positions exactly. Returns N fold-free maps."""
+    landmarks' mean positions, then, with at least 4 landmarks, moved by the Möbius map that fits
+    them best where that brings them closer, and finally warped so that they land on their mean
+    positions exactly. aligned: the maps agree already (aligned through their fields), so the warp
+    alone moves them: a fit to a few landmarks undoes more of that agreement than it adds (lion
+    poses, 8 landmarks: 4.46 % with the rotation, 4.11 % without). Returns N fold-free maps."""
     from .align import condition_map, fit_mobius, kabsch, mobius as apply_mobius, stable_normalize, transform_map
 
     N = len(maps)
@@ -504,7 +506,7 @@ def align_to_landmarks(faces, maps, landmarks, names=None, mobius=True) -> list[
     landmarks = [np.asarray(i, dtype=np.int64) for i in landmarks]
     maps = [condition_map(stable_normalize(np.asarray(S, np.float64)), F) for S, F in zip(maps, faces)]
     L = len(landmarks[0])
-    if L >= 2:
+    if L >= 2 and not aligned:
         # rotate each map's landmarks onto the first map's, then all onto their mean
         ref = maps[0][landmarks[0]]
         maps = [maps[0]] + [
@@ -513,7 +515,7 @@ def align_to_landmarks(faces, maps, landmarks, names=None, mobius=True) -> list[
         ]
         T = landmark_targets(maps, landmarks)
         maps = [transform_map(S, F, R=kabsch(S[i], T), name=n) for S, F, i, n in zip(maps, faces, landmarks, names)]
-    if mobius and L >= 4:
+    if not aligned and L >= 4:
         T = landmark_targets(maps, landmarks)
         out = []
         for S, F, i, n in zip(maps, faces, landmarks, names):
