@@ -192,6 +192,29 @@ def test_a_degenerate_start_gives_way_to_the_own_starts_without_untangling(monke
         area_map(V, F, S0=squeezed)
 
 
+def test_a_conformal_start_flattened_on_its_limbs_is_passed_over_without_untangling(monkeypatch):
+    """The conformal map of a pin of aspect 30 squeezes 41 % of its faces below what untangling
+    accepts: as a start it is refused at once (untangling it failed after 7 s; the area map comes
+    from the next start, which test_sample_tubes checks)."""
+    from multimorph.samples import make
+    from multimorph.sphere.conformal import conformal_map
+
+    V, F = make("pin", aspect=30.0)
+    C, _ = conformal_map(V, F)
+    assert np.mean(np.linalg.det(C[F]) <= authalic.foldfree._min_det(F)) > 0.3
+    untangled = []
+    untangle = authalic.foldfree.untangle
+
+    def recording(S, F, **kw):
+        untangled.append(S)
+        return untangle(S, F, **kw)
+
+    monkeypatch.setattr(authalic.foldfree, "untangle", recording)
+    with pytest.raises(MeshTopologyError, match="conformal map is degenerate on too many faces"):
+        authalic._conformal_start(V, F, "pin")
+    assert not untangled
+
+
 def test_start_map_is_used_and_repaired():
     V, F = ellipsoid((1.0, 1.0, 3.0), 3)
     S0 = V / np.linalg.norm(V, axis=1, keepdims=True)

@@ -75,9 +75,11 @@ BLENDS = (0.0, 0.5, 1.0)
 RETRY_BLENDS = (0.75,)
 RETRY_ABOVE = 0.05
 RETRIES = 3
-# a given start (area_map's S0, with fallback) is passed over if more of its faces than this are
-# folded or flatter than `foldfree.untangle` accepts
-GIVEN_MAX_FLAT = 0.01
+# a given start (area_map's S0, with fallback) or the conformal start is passed over if more of
+# its faces than this are folded or flatter than `foldfree.untangle` accepts: it would be rebuilt
+# rather than repaired (conformal maps of a glass at 50k vertices and of a pin of aspect 30: 22 %
+# and 41 % of their faces, 7 s of untangling that fails)
+START_MAX_FLAT = 0.01
 
 
 # ---------------------------------------------------------------- small geometry helpers
@@ -604,11 +606,14 @@ def _newton_step(S, F, target, damping, order=None, tries=8):
 
 
 def _conformal_start(V, F, name):
-    """The conformal map, untangled, as a start where no band map could be untangled (a pin of
-    aspect 30 with rings of 16 vertices); its axis is that of its poles. Returns (S, axis)."""
+    """The conformal map, untangled, as a start where no band map could be untangled (lion-08; see
+    tests/test_sphere_area.py); its axis is that of its poles. Returns (S, axis). MeshTopologyError
+    where it cannot be untangled, at once where it is `_too_flat` (conformal maps of long limbs)."""
     from .conformal import conformal_map
 
     S, info = conformal_map(V, F)
+    if _too_flat(S, F):
+        raise MeshTopologyError(f"{name}: the conformal map is degenerate on too many faces to start from")
     S = foldfree.untangle(S, F, name=name)
     pole = info.get("north", info.get("puncture"))
     axis = S[pole] if pole is not None else np.array([0.0, 0.0, 1.0])
@@ -784,13 +789,17 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
     return S, d
 
 
+def _too_flat(S, F) -> bool:
+    """Whether more than START_MAX_FLAT of the faces of the map S (n, 3) are folded or flatter
+    than untangling accepts."""
+    return bool(np.mean(foldfree.orientation(S, F) <= foldfree._min_det(F)) > START_MAX_FLAT)
+
+
 def _given(S, F, name, failures, fallback):
     """The start S (n, 3) untangled, with the z axis, as the only item of a generator, or nothing
     where it cannot be untangled (why is appended to the list `failures`). With fallback, a start
-    of which more than GIVEN_MAX_FLAT of the faces are folded or flatter than untangling accepts
-    is passed over at once: it would be rebuilt rather than repaired (the conformal map of a glass
-    at 50k vertices: 22 % of its faces, 7 s of untangling that fails)."""
-    if fallback and np.mean(foldfree.orientation(S, F) <= foldfree._min_det(F)) > GIVEN_MAX_FLAT:
+    that is `_too_flat` is passed over at once."""
+    if fallback and _too_flat(S, F):
         failures.append(MeshTopologyError(f"{name}: the starting map is degenerate on too many faces"))
         return
     try:
