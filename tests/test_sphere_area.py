@@ -172,19 +172,25 @@ def test_the_most_even_of_the_runs_is_kept(monkeypatch):
     assert np.array_equal(S, best[1])
 
 
-def test_a_degenerate_start_gives_way_to_the_own_starts_without_untangling(monkeypatch):
+@pytest.fixture
+def untangled(monkeypatch):
+    """The maps (a list, filled as they come) that the area map's untangling is asked to repair."""
+    calls = []
+    untangle = authalic.foldfree.untangle
+
+    def recording(S, F, **kw):
+        calls.append(S)
+        return untangle(S, F, **kw)
+
+    monkeypatch.setattr(authalic.foldfree, "untangle", recording)
+    return calls
+
+
+def test_a_degenerate_start_gives_way_to_the_own_starts_without_untangling(untangled):
     """fallback=True: a start squeezed into a point (every face flatter than untangling accepts)
     is passed over at once, and the map is the one the own starts give, bit for bit."""
     V, F = ellipsoid((1.0, 1.0, 3.0), 3)
     squeezed = V / np.linalg.norm(V, axis=1, keepdims=True) * 1e-9 + np.array([0.0, 0.0, 1.0])
-    untangled = []
-    untangle = authalic.foldfree.untangle
-
-    def recording(S, F, **kw):
-        untangled.append(S)
-        return untangle(S, F, **kw)
-
-    monkeypatch.setattr(authalic.foldfree, "untangle", recording)
     S = area_map(V, F, S0=squeezed, fallback=True)
     assert not any(np.array_equal(X, squeezed) for X in untangled)
     assert np.array_equal(S, area_map(V, F))
@@ -192,7 +198,7 @@ def test_a_degenerate_start_gives_way_to_the_own_starts_without_untangling(monke
         area_map(V, F, S0=squeezed)
 
 
-def test_a_conformal_start_flattened_on_its_limbs_is_passed_over_without_untangling(monkeypatch):
+def test_a_conformal_start_flattened_on_its_limbs_is_passed_over_without_untangling(untangled):
     """The conformal map of a pin of aspect 30 squeezes 41 % of its faces below what untangling
     accepts: as a start it is refused at once (untangling it failed after 7 s; the area map comes
     from the next start, which test_sample_tubes checks)."""
@@ -202,14 +208,6 @@ def test_a_conformal_start_flattened_on_its_limbs_is_passed_over_without_untangl
     V, F = make("pin", aspect=30.0)
     C, _ = conformal_map(V, F)
     assert np.mean(np.linalg.det(C[F]) <= authalic.foldfree._min_det(F)) > 0.3
-    untangled = []
-    untangle = authalic.foldfree.untangle
-
-    def recording(S, F, **kw):
-        untangled.append(S)
-        return untangle(S, F, **kw)
-
-    monkeypatch.setattr(authalic.foldfree, "untangle", recording)
     with pytest.raises(MeshTopologyError, match="conformal map is degenerate on too many faces"):
         authalic._conformal_start(V, F, "pin")
     assert not untangled
