@@ -199,3 +199,23 @@ def test_untangle_gives_up_early_when_every_round_folds_more(monkeypatch):
     with pytest.raises(MeshTopologyError):
         foldfree.untangle(B, F, name="pin")
     assert len(calls) == foldfree.GIVE_UP_ROUNDS
+
+
+@pytest.mark.parametrize("pose", [7, 8, 9])
+def test_untangle_fills_a_ring_of_folds_to_a_disk(pose):
+    """The band maps of three lion poses fold a ring of faces round the pole at a paw: the region
+    grown round it is an annulus enclosing some 200 vertices, and its Tutte embedding keeps
+    folding as it grows. Filled in to a disk (the region Tutte's theorem is about) it comes right
+    in one round, moving about 6 % of the vertices."""
+    from multimorph.mesh.io import read
+    from multimorph.sphere.authalic import band_map
+
+    from conftest import MESHES
+
+    V, F = read(MESHES / "blendsets" / "sumner-lion-poses" / f"lion-{pose:02d}.obj")
+    B = band_map(V, F)
+    assert np.count_nonzero(dets(B, F) <= 0) > 40
+    S = foldfree.untangle(B, F)
+    assert np.all(dets(S, F) > 0)
+    assert signed_area_sum(S, F) == pytest.approx(4 * np.pi, rel=1e-9)
+    assert np.count_nonzero(np.linalg.norm(S - B, axis=1) > 1e-12) < 0.07 * len(V)

@@ -56,10 +56,12 @@ def test_a_lion_pose_whose_limbs_the_band_map_squeezes():
     check(V, F, area_map(V, F))
 
 
-def test_a_lion_pose_that_gains_slowly_from_its_conformal_start():
-    """lion-08: no band map of it can be untangled, and from its conformal start the stretch steps
-    gain 1-3 % an iteration; stopping after three such iterations left 0.164. Far from the goal
-    (above 0.1) only steps gaining under 1 % count as stalled."""
+def test_a_lion_pose_that_gains_slowly_from_its_conformal_start(monkeypatch):
+    """lion-08 from its conformal start alone (its band maps, tried first, untangle since a ring
+    of folds is filled to a disk): there the stretch steps gain only 1-3 % an iteration, and the
+    runs still reach the goal."""
+    monkeypatch.setattr(authalic, "BLENDS", ())
+    monkeypatch.setattr(authalic, "RETRY_BLENDS", ())
     V, F = multimorph.read(MESHES / "blendsets" / "sumner-lion-poses" / "lion-08.obj")
     check(V, F, area_map(V, F))
 

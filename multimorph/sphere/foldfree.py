@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshTopologyError
 from ..mesh.laplacian import adjacency
@@ -258,6 +259,19 @@ def _tutte_region(S, A, free):
     return S
 
 
+def _filled(region, A):
+    """region (n,) bool with its holes filled: every vertex outside the largest connected part of
+    the complement (under the adjacency A) joins it, so that each part of the region is a disk,
+    as Tutte's theorem needs (a ring of folds round a band map's pole grows into an annulus)."""
+    out = np.flatnonzero(~region)
+    if len(out) == 0:
+        return region
+    _, label = connected_components(A[out][:, out], directed=False)
+    filled = np.ones_like(region)
+    filled[out[label == np.argmax(np.bincount(label))]] = False
+    return filled
+
+
 def untangle(S, F, weights=None, max_rounds=12, name="map"):
     """Remove the folds of a sphere map S (n, 3) of F (m, 3) by local repairs, returning a map whose
     every face is positively oriented. The vertices of folded faces are first moved into the
@@ -286,7 +300,7 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
     region[F[bad]] = True
     left, growing = int(bad.sum()), 0
     for _ in range(max_rounds):
-        region = region | (A @ region > 0)
+        region = _filled(region | (A @ region > 0), A)
         if region.sum() > n // 2:
             break
         T = _tutte_region(S, W, region)
