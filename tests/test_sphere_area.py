@@ -66,6 +66,29 @@ def test_a_lion_pose_that_gains_slowly_from_its_conformal_start(monkeypatch):
     check(V, F, area_map(V, F))
 
 
+def test_a_lion_pose_with_its_vertices_shuffled():
+    """lion-07 shuffled and moved as the alignment tests do (other poles for its band maps, whose
+    folds then form a ring round one of them): the area map reached no goal and embed fell back to
+    the conformal map; now it reaches the goal."""
+    from test_align import lion_pair
+
+    W, G = lion_pair(7)[1]
+    check(W, G, area_map(W, G))
+
+
+def test_a_run_whose_faces_stop_tiling_the_sphere_is_dropped(monkeypatch):
+    """The shuffled lion-07 from its conformal start alone: a Newton step, each vertex moved as far
+    as its own faces stay oriented, carried an edge's corners to antipodal points; every face kept
+    its orientation, but the solid angles no longer summed to 4π, and the map was refused at the
+    end ("lost its bijectivity"). Such a step is declined, and a run that ends so is dropped."""
+    from test_align import lion_pair
+
+    monkeypatch.setattr(authalic, "BLENDS", ())
+    monkeypatch.setattr(authalic, "RETRY_BLENDS", ())
+    W, G = lion_pair(7)[1]
+    check(W, G, area_map(W, G), goal=None)
+
+
 def test_elongated_ellipsoid():
     V, F = ellipsoid((1.0, 1.0, 30.0))
     check(V, F, area_map(V, F))

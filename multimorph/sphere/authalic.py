@@ -38,7 +38,7 @@ from ..errors import MeshTopologyError
 from ..mesh.laplacian import face_areas, vertex_areas
 from . import foldfree
 from .foldfree import _normalize
-from .quality import solid_angles
+from .quality import coverage_error, solid_angles
 from .sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
 
 # stop once the mean |log area ratio| is this small
@@ -57,6 +57,10 @@ UNBLOCK_SWEEPS = 3
 # at most this many global Newton steps once the sweeps stall, starting with this Levenberg damping
 NEWTON_STEPS = 15
 NEWTON_DAMPING = 1e-3
+# a map's faces cover the sphere once if their solid angles sum to 4π within this (relative);
+# round-off leaves under 1e-15; steps that carry an edge's corners to antipodal points leave more
+# (the shuffled lion-07 from its conformal start: 8e-10), and such a map no longer tiles the sphere
+COVERS_ONCE = 1e-12
 # at most this many steps towards equal area along the axis, after a start not spaced by area,
 # and only while the axial imbalance (`_axial_imbalance`) is above this
 REBALANCE_STEPS = 60
@@ -599,7 +603,10 @@ def _newton_step(S, F, target, damping, order=None, tries=8):
             # each vertex as far as its own faces allow: one nearly folded face holds back its
             # neighbourhood, not the whole step
             S_new = foldfree.largest_safe_step(S, C, F, per_vertex=True, spread=2)
-            if _energy(S_new, F, target) < e0:
+            # with per-vertex lengths, a long step keeps every face's orientation and can still
+            # carry an edge's corners to antipodal points, where its faces no longer tile the
+            # sphere (shuffled lion-07): the coverage tells
+            if _energy(S_new, F, target) < e0 and coverage_error(S_new, F) <= COVERS_ONCE:
                 return S_new, max(damping / 3.0, 1e-6)
         damping *= 10.0
     return S, damping
@@ -789,6 +796,12 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
     return S, d
 
 
+def _bijective(S, F) -> bool:
+    """Whether every face of the map S (n, 3) is positively oriented and the faces cover the
+    sphere once."""
+    return bool(np.all(foldfree.orientation(S, F) > 0.0)) and coverage_error(S, F) <= COVERS_ONCE
+
+
 def _too_flat(S, F) -> bool:
     """Whether more than START_MAX_FLAT of the faces of the map S (n, 3) are folded or flatter
     than untangling accepts."""
@@ -860,9 +873,10 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
             with np.errstate(divide="ignore", invalid="ignore"):  # a failing run is caught below
                 S, d = _even_out(S, F, target, first, order, color, tol, max_iter, lambda d: advance(d, d0))
             runs += 1
-            if not (np.isfinite(d) and np.all(foldfree.orientation(S, F) > 0.0)):
+            if not (np.isfinite(d) and _bijective(S, F)):
                 # a start too uneven for the steps' arithmetic (faces whose solid angle rounds to
-                # zero, as in the conformal map of a letter G): dropped, the next start follows
+                # zero, as in the conformal map of a letter G), or whose relaxation sweeps left
+                # faces that no longer tile the sphere: dropped, the next start follows
                 failures.append(MeshTopologyError(f"{name}: the area steps lost the map's bijectivity"))
                 break
             if best is None or d < best[1]:
@@ -875,7 +889,7 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         raise failures[-1]
     S = best[0]
     # every step above keeps the map fold-free; say so loudly if that ever failed
-    if np.any(foldfree.orientation(S, F) <= 0.0) or abs(solid_angles(S, F).sum() - 4.0 * np.pi) > 1e-6 * 4.0 * np.pi:
+    if not _bijective(S, F):
         raise MeshTopologyError(f"{name}: the area map lost its bijectivity; please report this mesh")
     report(1.0)
     return S
