@@ -99,11 +99,13 @@ def test_remesh_command_makes_raw_meshes_compatible(tmp_path, capsys):
     assert ms.names == ["sphere", "capsule"] and ms.P.shape == (2, 642, 3)
     report = json.loads((tmp_path / "set" / "report.json").read_text())
     assert set(report["seconds_per_stage"]) == {"embed", "align", "remesh"}
-    for P, path in zip(ms.P, inputs):
-        # every remeshed vertex lies on its original surface
-        V, F = multimorph.read(path)
-        from multimorph.mesh.distance import point_mesh_distance
+    from multimorph.mesh.distance import point_mesh_distance
 
+    for P, path, motion in zip(ms.P, inputs, report["motions"]):
+        # every remeshed vertex lies on its original surface, moved into the first shape's frame
+        # (the sphere fits the capsule in any rotation: which one is up to round-off)
+        V, F = multimorph.read(path)
+        V = V @ np.array(motion["rotation"]).T + np.array(motion["translation"])
         assert point_mesh_distance(P, V, F).max() < 1e-9 * np.linalg.norm(np.ptp(V, axis=0))
         r = multimorph.inspect(P, ms.F)
         assert r["usable"] and r["outward"]
