@@ -182,12 +182,12 @@ def lion_area_maps(pose):
 def test_area_maps_of_two_lion_poses_take_the_rotation_their_conformal_factors_agree_on(monkeypatch):
     """Area maps of two poses, aligned through their conformal maps: the rotation fitted to the
     conformal partners and then polished so that the conformal factors agree on the area maps
-    puts a grid vertex nearer its true place than the fitted rotation alone (4.6 % against 9.0 %;
+    puts a grid vertex nearer its true place than the fitted rotation alone (4.8 % against 9.0 %;
     on a machine whose round-off gave other area maps, under 8 % against over 10 %)."""
     lions, maps, conformal = lion_area_maps(5)
     meshes = list(lions[:2])
     polished = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
-    monkeypatch.setattr(align, "_polish_rotation", lambda R, ref, shape: R)
+    monkeypatch.setattr(align, "_polish_rotation", lambda R, ref, S, f: R)
     fitted = correspondence_error(lions, align.align_for_remesh(meshes, maps, conformal=conformal))
     assert polished < min(0.08, 0.8 * fitted)
 
@@ -204,7 +204,7 @@ def lion_consistent_maps(pose):
 def test_area_maps_started_from_the_aligned_conformal_maps_agree_better():
     """compatible.embed_for_alignment: the two poses' area maps flowed from their conformal maps,
     aligned by their fields, put a grid vertex nearer its true place than area maps made shape by
-    shape, through the same alignment (lion-03 at ico:3: 7.1 % -> 3.5 %; 7.1 % -> 2.9 % on a
+    shape, through the same alignment (lion-03 at ico:3: 7.4 % -> 3.9 %; 7.1 % -> 2.9 % on a
     machine whose round-off gave other area maps)."""
     lions, maps, conformal = lion_area_maps(3)
     meshes = list(lions[:2])
@@ -219,7 +219,7 @@ def test_area_maps_started_from_the_aligned_conformal_maps_agree_better():
 def test_landmarks_move_maps_aligned_through_their_fields_by_the_warp_alone():
     """With 8 landmarks after the alignment through the fields, only the warp moves the maps: it
     makes the landmarks coincide and keeps the agreement the fields found, which a rotation and a
-    Möbius map fitted to the landmarks first partly undo (lion-03 at ico:3: 3.3 % against 4.0 %;
+    Möbius map fitted to the landmarks first partly undo (lion-03 at ico:3: 3.7 % against 4.2 %;
     2.7 % against 3.3 % on a machine whose round-off gave other area maps)."""
     from multimorph.correspond.landmarks import align_to_landmarks, farthest_points
 
@@ -246,7 +246,7 @@ def test_landmarks_move_maps_aligned_through_their_fields_by_the_warp_alone():
 def test_warp_brings_two_lion_poses_closer_and_keeps_their_area_maps_even():
     """--align warp: after the rotation, the second area map is warped so that the conformal
     factors agree, then relaxed to equal area again: nearer the true correspondence than auto
-    (pose 3: 7.1 % -> 5.6 %), fold-free, and as even as an area map must be."""
+    (pose 3: 7.4 % -> 6.1 %), fold-free, and as even as an area map must be."""
     from multimorph.sphere.quality import log_area_ratios
 
     lions, maps, conformal = lion_area_maps(3)

@@ -923,29 +923,31 @@ class _FieldReader:
         return np.einsum("kj,kj->k", bary, self.f[self.F[face]])
 
 
-def _polish_rotation(R, ref, shape):
-    """R refined by least squares on the fields interpolated linearly in the maps' triangles
-    (nearest-vertex reads leave plateaus as wide as the vertex spacing): exact for two copies of a
-    map. ref, shape: `_FieldReader`s of the two maps' fields (the reference's can serve many).
-    The Jacobian reads the triangles found for the residual (their linear pieces), so each
-    iteration searches the map once, where differences of searched reads took four searches."""
+def _polish_rotation(R, ref, S, f):
+    """R (3, 3), which carries the map S (n, 3) onto ref's map, refined by least squares so that
+    the vertex field f (n,) agrees with ref's field (a `_FieldReader`: linear in its triangles, as
+    nearest-vertex reads leave plateaus as wide as the vertex spacing) at R s, for the vertices s
+    nearest an even grid's points: exact for two copies of a map. Only ref's map is searched, so
+    one reader serves every shape. The Jacobian reads the triangles found for the residual (their
+    linear pieces), so each iteration searches once, where differences of searched reads took four."""
     from scipy.optimize import least_squares
 
     from .grids import icosphere
 
     G = icosphere(FIELD_FINE_LEVEL)[0]
-    g0 = ref(G)
-    points = lambda x: G @ Rotation.from_rotvec(x).as_matrix()  # noqa: E731
+    v = np.unique(cKDTree(S).query(G @ R, workers=WORKERS)[1])  # the vertices nearest R^T g
+    P, fv = S[v], f[v]
+    points = lambda x: P @ Rotation.from_rotvec(x).as_matrix().T  # noqa: E731
     found = {}
 
     def residual(x):
-        found["x"], found["face"] = x.copy(), shape.faces(points(x))
-        return shape.at(found["face"], points(x)) - g0
+        found["x"], found["face"] = x.copy(), ref.faces(points(x))
+        return ref.at(found["face"], points(x)) - fv
 
     def jacobian(x):
-        face = found["face"] if np.array_equal(found.get("x"), x) else shape.faces(points(x))
+        face = found["face"] if np.array_equal(found.get("x"), x) else ref.faces(points(x))
         step = np.eye(3) * POLISH_STEP
-        return np.stack([(shape.at(face, points(x + e)) - shape.at(face, points(x - e))) / (2 * POLISH_STEP)
+        return np.stack([(ref.at(face, points(x + e)) - ref.at(face, points(x - e))) / (2 * POLISH_STEP)
                          for e in step], axis=1)
 
     x = least_squares(residual, Rotation.from_matrix(R).as_rotvec(), jac=jacobian, max_nfev=FIELD_POLISH_NFEV,
@@ -1008,7 +1010,7 @@ def field_params(meshes, maps, return_fields=False):
             R = direction_rotation(*meshes[ref], fields[ref][1]).T @ direction_rotation(V, F, Sc)
             target = normalize(Sc @ R.T)
         elif usable[k]:
-            R = _polish_rotation(_field_rotation(ref_field[1:], (Sc, f)), ref_read, _FieldReader(F, Sc, f))
+            R = _polish_rotation(_field_rotation(ref_field[1:], (Sc, f)), ref_read, Sc, f)
             target = normalize(Sc @ R.T)
         else:
             target = normalize(Sc @ _fallback_rotation(meshes, ref, k, fields[ref][1], Sc).T)
@@ -1111,7 +1113,7 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=F
 
     def polished(j):
         k = j + 1
-        return _rotvec(_polish_rotation(rotations[k], ref, _FieldReader(meshes[k][1], maps[k], fields[k])))
+        return _rotvec(_polish_rotation(rotations[k], ref, maps[k], fields[k]))
 
     out = [np.zeros(6)] + parallel_map(polished, len(meshes) - 1, big)
     return (out, fields) if return_fields else out
