@@ -10,11 +10,16 @@ Part 2: time against size on a bumpy sphere (a geodesic icosphere of frequency f
 vertices, so any size can be made) from 50k to 500k vertices, median of 3 runs at 50k, and the
 fitted exponent of seconds ~ vertices^k. Seconds are wall clock of embed() (input checks, map,
 verification; not the quality report); CPU seconds (of the same, the report's measured again and
-subtracted) are printed too, since a busy machine slows wall clock. Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES]
-[--runs K] [--no-scaling] (--quick: no igea nor the split armadillo, sizes to 100k; --full: also the area map at 500k
-vertices, which takes minutes; --only: part 1 only for the meshes whose name contains one of the
-comma-separated words, "none" for no mesh; --methods: comma-separated subset of the methods;
---runs: runs at 50k for the median, default 3).
+subtracted) are printed too, since a busy machine slows wall clock.
+Part 3 (in a full run): for the smooth meshes of the angle goal, the conformal map's mean angle
+distortion next to the lowest that minimizing the corner angles' differences directly reaches from
+it (scipy's least_squares, robust soft-L1 loss, every vertex free on the sphere, folds allowed): how
+much lower any sphere map near the conformal one gets on these triangulations.
+Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES] [--runs K]
+[--no-scaling] [--angle-floor] (--quick: no igea nor the split armadillo, sizes to 100k; --full:
+also the area map at 500k vertices, which takes minutes; --only: part 1 only for the meshes whose
+name contains one of the comma-separated words, "none" for no mesh; --methods: comma-separated
+subset of the methods; --runs: runs at 50k for the median, default 3; --angle-floor: part 3 alone).
 """
 
 from __future__ import annotations
@@ -113,6 +118,46 @@ def run(V, F, method):
     return info
 
 
+def angle_floor(V, F, S, max_nfev=60):
+    """S (n, 3) moved on the sphere to minimize the differences of the corner angles of the flat
+    sphere triangles to the mesh's (soft-L1, so the mean rather than the square is pressed down):
+    returns the map reached. Every corner angle depends on its face's three vertices only, which
+    the Jacobian's sparsity tells least_squares."""
+    import scipy.sparse as sp
+    from scipy.optimize import least_squares
+
+    n, m = len(V), len(F)
+    goal = quality._corner_angles(V, F).ravel()
+
+    def unit(x):
+        X = x.reshape(n, 3)
+        return X / np.linalg.norm(X, axis=1, keepdims=True)
+
+    def residual(x):
+        return quality._corner_angles(unit(x), F).ravel() - goal
+
+    # residual 3 f + k (corner k of face f) reads the 3 coordinates of the face's 3 vertices
+    cols = (3 * np.repeat(F, 3, axis=0)[:, :, None] + np.arange(3)).reshape(3 * m, 9)
+    sparsity = sp.coo_matrix((np.ones(cols.size), (np.repeat(np.arange(3 * m), 9), cols.ravel())),
+                             shape=(3 * m, 3 * n))
+    out = least_squares(residual, S.ravel(), jac_sparsity=sparsity, method="trf", tr_solver="lsmr",
+                        loss="soft_l1", f_scale=0.005, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
+    return unit(out.x)
+
+
+def bench_angle_floor():
+    print("angle distortion: the conformal map against the floor reached by minimizing it directly")
+    print(f"{'mesh':16s} {'verts':>7s} {'conformal':>9s} {'floor':>7s} {'folds':>5s} {'s':>6s}  goal 1.5 deg")
+    for name in sorted(SMOOTH):
+        V, F = multimorph.read(next(GENUS0.glob(f"{name}.*")))
+        S = multimorph.embed(V, F, method="conformal")
+        t = time.perf_counter()
+        X = angle_floor(V, F, S)
+        seconds = time.perf_counter() - t
+        print(f"{name:16s} {len(V):7d} {quality.angle_distortion(V, F, S)[0]:9.3f} "
+              f"{quality.angle_distortion(V, F, X)[0]:7.3f} {quality.folds(X, F):5d} {seconds:6.1f}", flush=True)
+
+
 def _option(flag, default=None):
     if flag in sys.argv:
         i = sys.argv.index(flag)
@@ -122,6 +167,9 @@ def _option(flag, default=None):
 
 
 def main():
+    if "--angle-floor" in sys.argv:
+        bench_angle_floor()
+        return
     quick = "--quick" in sys.argv
     methods = [m for m in _option("--methods", ",".join(METHODS)).split(",") if m in METHODS]
     only = _option("--only")
@@ -202,6 +250,9 @@ def main():
         kc = np.polyfit(np.log(n), np.log(cpus[m]), 1)[0]
         print(f"  {m}: seconds ~ vertices^{k:.2f}, cpu seconds ~ vertices^{kc:.2f} (fitted over {n[0]}..{n[-1]})")
     print()
+    if only is None and not quick and "conformal" in methods:
+        bench_angle_floor()
+        print()
     print("goal misses:", ", ".join(misses) if misses else "none")
 
 
