@@ -66,13 +66,14 @@ def test_a_lion_pose_that_gains_slowly_from_its_conformal_start(monkeypatch):
     check(V, F, area_map(V, F))
 
 
-def test_a_lion_pose_with_its_vertices_shuffled():
-    """lion-07 shuffled and moved as the alignment tests do (other poles for its band maps, whose
-    folds then form a ring round one of them): the area map reached no goal and embed fell back to
-    the conformal map; now it reaches the goal."""
-    from test_align import lion_pair
+@pytest.mark.parametrize("pose, seed", [(7, 4), (6, 12)])
+def test_a_lion_pose_with_its_vertices_shuffled(pose, seed):
+    """Lion poses shuffled and moved as the alignment tests do (other poles for their band maps,
+    whose folds then form a ring round one of them): lion-07 reached no goal and embed fell back
+    to the conformal map; lion-06 ended at 0.150 after 24 s. Now both reach the goal."""
+    from test_align import moved
 
-    W, G = lion_pair(7)[1]
+    W, G, _, _ = moved(*multimorph.read(MESHES / "blendsets" / "sumner-lion-poses" / f"lion-{pose:02d}.obj"), seed)
     check(W, G, area_map(W, G))
 
 
