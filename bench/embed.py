@@ -15,11 +15,15 @@ Part 3 (in a full run): for the smooth meshes of the angle goal, the conformal m
 distortion next to the lowest that minimizing the corner angles' differences directly reaches from
 it (scipy's least_squares, robust soft-L1 loss, every vertex free on the sphere, folds allowed): how
 much lower any sphere map near the conformal one gets on these triangulations.
+Part 4 (in a full run; alone with --shuffled): the smooth genus-0 meshes and all lion poses with
+their vertices and faces shuffled (two seeds), through the area map: its starts depend on the
+vertex order (the band map's poles), so a shuffle takes other paths through it.
 Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES] [--runs K]
-[--no-scaling] [--angle-floor] (--quick: no igea nor the split armadillo, sizes to 100k; --full:
+[--no-scaling] [--angle-floor] [--shuffled] (--quick: no igea nor the split armadillo, sizes to 100k; --full:
 also the area map at 500k vertices, which takes minutes; --only: part 1 only for the meshes whose
 name contains one of the comma-separated words, "none" for no mesh; --methods: comma-separated
-subset of the methods; --runs: runs at 50k for the median, default 3; --angle-floor: part 3 alone).
+subset of the methods; --runs: runs at 50k for the median, default 3; --angle-floor: part 3 alone;
+--shuffled: part 4 alone).
 """
 
 from __future__ import annotations
@@ -158,6 +162,33 @@ def bench_angle_floor():
               f"{quality.angle_distortion(V, F, X)[0]:7.3f} {quality.folds(X, F):5d} {seconds:6.1f}", flush=True)
 
 
+def shuffled(V, F, seed):
+    """(V, F) with its vertices and faces in a random order: the same surface."""
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(V))
+    W = np.empty_like(V)
+    W[perm] = V
+    return W, perm[F][rng.permutation(len(F))]
+
+
+def bench_shuffled(seeds=(11, 12)):
+    print("area maps of shuffled meshes (goal: area <= 0.05, 0 folds, no fallback)")
+    print(f"{'mesh':16s} {'seed':>4s} {'verts':>7s} {'folds':>5s} {'area':>7s} {'s':>6s}  fallback / goal")
+    paths = [next(GENUS0.glob(f"{name}.*")) for name in sorted(SMOOTH)] + sorted(LIONS.glob("lion-*.obj"))
+    total, misses = 0.0, 0
+    for path in paths:
+        V, F = multimorph.read(path)
+        for seed in seeds:
+            W, G = shuffled(V, F, seed)
+            r = run(W, G, "area")
+            ok = r["fallback"] is None and r["folds"] == 0 and r["area_distortion"] <= 0.05
+            total, misses = total + r["seconds"], misses + (not ok)
+            print(f"{path.stem:16s} {seed:4d} {r['vertices']:7d} {r['folds']:5d} {r['area_distortion']:7.3f} "
+                  f"{r['seconds']:6.2f}  {'ok' if ok else 'missed'}{' (' + r['fallback'] + ')' if r['fallback'] else ''}",
+                  flush=True)
+    print(f"  {len(paths) * len(seeds)} maps in {total:.1f} s, {misses} missed")
+
+
 def _option(flag, default=None):
     if flag in sys.argv:
         i = sys.argv.index(flag)
@@ -169,6 +200,9 @@ def _option(flag, default=None):
 def main():
     if "--angle-floor" in sys.argv:
         bench_angle_floor()
+        return
+    if "--shuffled" in sys.argv:
+        bench_shuffled()
         return
     quick = "--quick" in sys.argv
     methods = [m for m in _option("--methods", ",".join(METHODS)).split(",") if m in METHODS]
@@ -252,6 +286,9 @@ def main():
     print()
     if only is None and not quick and "conformal" in methods:
         bench_angle_floor()
+        print()
+    if only is None and not quick and "area" in methods:
+        bench_shuffled()
         print()
     print("goal misses:", ", ".join(misses) if misses else "none")
 
