@@ -206,7 +206,7 @@ def test_untangle_fills_a_ring_of_folds_to_a_disk(pose):
     """The band maps of three lion poses fold a ring of faces round the pole at a paw: the region
     grown round it is an annulus enclosing some 200 vertices, and its Tutte embedding keeps
     folding as it grows. Filled in to a disk (the region Tutte's theorem is about) it comes right
-    in one round, moving about 6 % of the vertices."""
+    within two rounds, moving about 6 % of the vertices."""
     from multimorph.mesh.io import read
     from multimorph.sphere.authalic import band_map
 
