@@ -799,7 +799,8 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
 def _bijective(S, F) -> bool:
     """Whether every face of the map S (n, 3) is positively oriented and the faces cover the
     sphere once."""
-    return bool(np.all(foldfree.orientation(S, F) > 0.0)) and coverage_error(S, F) <= COVERS_ONCE
+    det = foldfree.orientation(S, F)
+    return bool(np.all(det > 0.0)) and coverage_error(S, F, det) <= COVERS_ONCE
 
 
 def _too_flat(S, F) -> bool:
