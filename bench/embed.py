@@ -36,6 +36,7 @@ import numpy as np
 
 import multimorph
 from multimorph import samples
+from multimorph.correspond.grids import normalize
 from multimorph.sphere import quality
 from multimorph.sphere.embed import METHODS
 
@@ -133,12 +134,8 @@ def angle_floor(V, F, S, max_nfev=60):
     n, m = len(V), len(F)
     goal = quality._corner_angles(V, F).ravel()
 
-    def unit(x):
-        X = x.reshape(n, 3)
-        return X / np.linalg.norm(X, axis=1, keepdims=True)
-
     def residual(x):
-        return quality._corner_angles(unit(x), F).ravel() - goal
+        return quality._corner_angles(normalize(x.reshape(n, 3)), F).ravel() - goal
 
     # residual 3 f + k (corner k of face f) reads the 3 coordinates of the face's 3 vertices
     cols = (3 * np.repeat(F, 3, axis=0)[:, :, None] + np.arange(3)).reshape(3 * m, 9)
@@ -146,7 +143,7 @@ def angle_floor(V, F, S, max_nfev=60):
                              shape=(3 * m, 3 * n))
     out = least_squares(residual, S.ravel(), jac_sparsity=sparsity, method="trf", tr_solver="lsmr",
                         loss="soft_l1", f_scale=0.005, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
-    return unit(out.x)
+    return normalize(out.x.reshape(n, 3))
 
 
 def bench_angle_floor():
@@ -172,21 +169,25 @@ def shuffled(V, F, seed):
 
 
 def bench_shuffled(seeds=(11, 12)):
+    """Prints part 4; returns the missed maps' names for the goal line."""
     print("area maps of shuffled meshes (goal: area <= 0.05, 0 folds, no fallback)")
     print(f"{'mesh':16s} {'seed':>4s} {'verts':>7s} {'folds':>5s} {'area':>7s} {'s':>6s}  fallback / goal")
     paths = [next(GENUS0.glob(f"{name}.*")) for name in sorted(SMOOTH)] + sorted(LIONS.glob("lion-*.obj"))
-    total, misses = 0.0, 0
+    total, misses = 0.0, []
     for path in paths:
         V, F = multimorph.read(path)
         for seed in seeds:
             W, G = shuffled(V, F, seed)
             r = run(W, G, "area")
             ok = r["fallback"] is None and r["folds"] == 0 and r["area_distortion"] <= 0.05
-            total, misses = total + r["seconds"], misses + (not ok)
+            total += r["seconds"]
+            if not ok:
+                misses.append(f"{path.stem} shuffled {seed} area")
             print(f"{path.stem:16s} {seed:4d} {r['vertices']:7d} {r['folds']:5d} {r['area_distortion']:7.3f} "
                   f"{r['seconds']:6.2f}  {'ok' if ok else 'missed'}{' (' + r['fallback'] + ')' if r['fallback'] else ''}",
                   flush=True)
-    print(f"  {len(paths) * len(seeds)} maps in {total:.1f} s, {misses} missed")
+    print(f"  {len(paths) * len(seeds)} maps in {total:.1f} s, {len(misses)} missed")
+    return misses
 
 
 def _option(flag, default=None):
@@ -288,7 +289,7 @@ def main():
         bench_angle_floor()
         print()
     if only is None and not quick and "area" in methods:
-        bench_shuffled()
+        misses += bench_shuffled()
         print()
     print("goal misses:", ", ".join(misses) if misses else "none")
 
