@@ -16,7 +16,7 @@ from multimorph.correspond.morphset import MorphSet, load_morphset, save_morphse
 from multimorph.correspond.remesh import refine, remesh, resample
 from multimorph.errors import MeshFormatError, MeshTopologyError, MultimorphError
 from multimorph.mesh.io import read, write
-from multimorph.samples import random_sphere, star
+from multimorph.samples import make, random_sphere, star
 
 
 @pytest.fixture(scope="module")
@@ -188,6 +188,32 @@ def test_remesh_rejects_bad_maps(shapes):
         remesh(meshes[:2], maps[:1])
     with pytest.raises(MultimorphError, match="max_error must be positive"):
         remesh(meshes[:1], maps[:1], grid="ico:1", max_error=0)
+
+
+@pytest.mark.parametrize("stage", ["remesh", "merge"])
+def test_a_valid_map_with_triangles_below_the_float_spacing_is_taken(stage):
+    """The conformal map of the sample glass squeezes the end of its stem into triangles whose
+    plain determinant a . (b x c) is rounding noise: `embed` finds no fold (by the determinant
+    that is accurate on tiny triangles), so the correspondence stages must take the map (they
+    refused it as folded before) and give a fold-free result."""
+    import multimorph
+    from multimorph.correspond.merge import merge
+
+    V, F = make("glass", 64)
+    S, info = multimorph.embed(V, F, method="conformal", return_info=True)
+    assert info["folds"] == 0 and info["fallback"] is None
+    with pytest.raises(MeshTopologyError, match="folded or degenerate"):
+        check_sphere_mesh(S, F)  # the plain check alone refuses it: the case this test is about
+    Vb, Fb = make("sphere", 16)
+    meshes, maps = [(V, F), (Vb, Fb)], [S, normalize(Vb)]
+    if stage == "remesh":
+        ms, report = remesh(meshes, maps, grid="ico:3")
+        assert_watertight_outward(ms.P, ms.F)
+        assert ms.P.shape == (2, 642, 3) and np.isfinite(report["shapes"][0]["hausdorff"])
+    else:
+        ms, report = merge(meshes, maps, samples=0)
+        assert ms.P.shape[0] == 2 and len(ms.F) > len(F)
+        assert_watertight_outward(ms.P, ms.F)
 
 
 def test_maps_checked_in_worker_processes_are_refused_by_name(shapes, monkeypatch):

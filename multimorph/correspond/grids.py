@@ -65,8 +65,15 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     normalized and checked to triangulate the sphere. `stage` ("merge", "remesh") leads the count
     errors; the caller checks how many shapes it needs. parallel_vertices: from this many vertices
     of all shapes together the maps are checked in worker processes (`parallel.parallel_map`; 8
-    maps of 100k faces take 0.23 s in one process)."""
+    maps of 100k faces take 0.23 s in one process).
+
+    The maps are normalized stably, and in a map without folds the clusters of triangles below
+    the float spacing are re-embedded (`align.condition_map`, as in every aligned map): a valid
+    map from `embed` can have such triangles (the conformal map of a glass, at the end of its
+    stem), whose plain determinant a . (b x c), which point location relies on, is rounding
+    noise."""
     from ..mesh.io import validate
+    from .align import condition_map, orientation, stable_normalize  # align builds on this module: imported here
     from .parallel import parallel_map
 
     if len(maps) != len(meshes):
@@ -85,10 +92,19 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
             )
         if not np.isfinite(S).all() or (np.linalg.norm(S, axis=1) == 0).any():
             raise MultimorphError(f"{name}: the sphere map has NaN, infinite or zero positions; recompute it")
-        out.append((V, F, normalize(S)))
+        out.append((V, F, S))
+
+    def prepared(i):
+        _, F, S = out[i]
+        S = stable_normalize(S)
+        if (orientation(S, F) > 0).all():  # folds are the caller's to fix: refused below
+            S = condition_map(S, F)
+        check_sphere_mesh(S, F, f"{names[i]} (sphere map)")
+        return S
+
     parallel = parallel_vertices is not None and sum(len(V) for V, _, _ in out) >= parallel_vertices
-    parallel_map(lambda i: check_sphere_mesh(out[i][2], out[i][1], f"{names[i]} (sphere map)"), len(out), parallel)
-    return names, out
+    maps = parallel_map(prepared, len(out), parallel)
+    return names, [(V, F, S) for (V, F, _), S in zip(out, maps)]
 
 
 def subdivide(S, F) -> tuple[np.ndarray, np.ndarray]:
