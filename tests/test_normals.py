@@ -112,3 +112,22 @@ def test_degenerate_faces_and_bad_input():
         Nm.corner_normals(V, F, crease=200)
     with pytest.raises(MultimorphError, match="unknown; use one of angle, area, uniform"):
         Nm.corner_normals(V, F, weighting="max")
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_cross_is_numpys_bit_for_bit(seed):
+    """measure.cross replaces np.cross in the hot paths: the same values, bit for bit, dtype and
+    broadcasting included, on random shapes and magnitudes (tiny triangles' edges among them)."""
+    from multimorph.mesh.measure import cross
+
+    rng = np.random.default_rng(seed)
+    k, j = rng.integers(1, 50, size=2)
+    scale = 10.0 ** rng.uniform(-12, 6, size=(k, 1))
+    for shape_u, shape_v in [((k, 3), (k, 3)), ((3,), (k, 3)), ((k, 1, 3), (1, j, 3)), ((3,), (3,))]:
+        for dtype in (np.float64, np.float32, np.int64):
+            u = (rng.normal(size=shape_u) * (scale[:, :, None] if len(shape_u) == 3 else scale[0])).astype(dtype)
+            v = (rng.normal(size=shape_v) * 1e3).astype(dtype)
+            expected = np.cross(u, v)
+            got = cross(u, v)
+            assert got.dtype == expected.dtype and got.shape == expected.shape
+            assert np.array_equal(got, expected)

@@ -22,6 +22,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 
 from ..errors import MultimorphError
+from ..mesh.measure import cross
 
 METHODS = ("relative", "weighted", "average", "rigid")
 
@@ -223,7 +224,7 @@ def _any_perpendicular(t):
     """A unit vector (k, 3) perpendicular to each unit vector t (k, 3)."""
     axis = np.zeros_like(t)
     axis[np.arange(len(t)), np.argmin(np.abs(t), axis=1)] = 1.0
-    p = np.cross(t, axis)
+    p = cross(t, axis)
     return p / _norm(p)[:, None]
 
 
@@ -234,7 +235,7 @@ def _frames(V, F, ref_t1=None, ref_n=None):
     e2 = v2 − v0 and |e1 x e2| (m,)."""
     e1 = V[F[:, 1]] - V[F[:, 0]]
     e2 = V[F[:, 2]] - V[F[:, 0]]
-    cr = np.cross(e1, e2)
+    cr = cross(e1, e2)
     l1, lc = _norm(e1), _norm(cr)
     with np.errstate(invalid="ignore", divide="ignore"):
         t1 = e1 / l1[:, None]
@@ -254,7 +255,7 @@ def _frames(V, F, ref_t1=None, ref_n=None):
         cand = np.where((lcand > 1e-12)[:, None], cand / np.maximum(lcand, 1e-300)[:, None], _any_perpendicular(t))
         t1[i] = t
         n[i] = np.where((lc[i] > 0)[:, None], nn, cand)
-    t2 = np.cross(n, t1)
+    t2 = cross(n, t1)
     return t1, t2, n, e1, e2, lc
 
 

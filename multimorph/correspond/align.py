@@ -52,6 +52,7 @@ from scipy.spatial.transform import Rotation
 
 from ..mesh.laplacian import adjacency
 from ..errors import MultimorphError
+from ..mesh.measure import cross
 from .grids import normalize
 from .locate import barycentric, build_index, locate
 from .parallel import parallel_map
@@ -164,7 +165,7 @@ def surface_moments(V, F) -> tuple[float, np.ndarray, np.ndarray]:
     """Area, area centroid (3,) and second moment about the centroid (3, 3) of the surface V (n, 3),
     F (m, 3), integrated exactly over the triangles (independent of the tessellation)."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    area = 0.5 * np.linalg.norm(cross(b - a, c - a), axis=1)
     total = float(area.sum())
     if not total > 0:
         raise MultimorphError("align: a shape has zero surface area")
@@ -180,7 +181,7 @@ def surface_moments(V, F) -> tuple[float, np.ndarray, np.ndarray]:
 def _third_moments(V, F, centroid, axes):
     """Integral of ((x - centroid) . e)^3 over the surface for every axis e (columns of axes), (3,)."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    area = 0.5 * np.linalg.norm(cross(b - a, c - a), axis=1)
     u = [(x - centroid) @ axes for x in (a, b, c)]  # (m, 3) each
     # integral of a linear u cubed over a triangle: A / 10 (sum u_i^3 + sum_{i != j} u_i^2 u_j + u_a u_b u_c)
     s = u[0] + u[1] + u[2]
@@ -306,7 +307,7 @@ def _refine_exact(X, mesh, transform, iterations=EXACT_ITERATIONS):
 
     V, F = mesh
     R, t, s = transform
-    n_face = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    n_face = cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     n_face /= np.maximum(np.linalg.norm(n_face, axis=1, keepdims=True), 1e-300)
     size = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     X = X[:: max(1, len(X) // EXACT_SAMPLES)]
@@ -319,7 +320,7 @@ def _refine_exact(X, mesh, transform, iterations=EXACT_ITERATIONS):
         Y, q, nrm = Y[keep], q[keep], n_face[f[keep]]
         c = Y.mean(axis=0)
         # residual (Y + w x (Y - c) + u - q) . n, linear in the small rotation w and shift u
-        A = np.concatenate([np.cross(Y - c, nrm), nrm], axis=1)
+        A = np.concatenate([cross(Y - c, nrm), nrm], axis=1)
         b = np.einsum("ij,ij->i", q - Y, nrm)
         x, *_ = np.linalg.lstsq(A, b, rcond=None)
         w, u = x[:3], x[3:]
@@ -389,14 +390,14 @@ def fit_mobius(A, B, w=None, start=None, max_boost=MAX_BOOST) -> np.ndarray:
 
 def _folds(S, F):
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    return np.einsum("ij,ij->i", a, np.cross(b, c)) <= 0.0
+    return np.einsum("ij,ij->i", a, cross(b, c)) <= 0.0
 
 
 def _both_dets(S, F) -> tuple[np.ndarray, np.ndarray]:
     """`orientation` (m,) and the plain a . (b x c) (m,) that `_folds` tests, bit for bit, from
     one gather of the corners: the checks of every moved map need both."""
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    return np.einsum("ij,ij->i", a, np.cross(b - a, c - a)), np.einsum("ij,ij->i", a, np.cross(b, c))
+    return np.einsum("ij,ij->i", a, cross(b - a, c - a)), np.einsum("ij,ij->i", a, cross(b, c))
 
 
 def orientation(S, F) -> np.ndarray:
@@ -404,7 +405,7 @@ def orientation(S, F) -> np.ndarray:
     equal to a . (b x c) in exact arithmetic, but accurate relative to the triangle's size, where
     a . (b x c) carries an absolute rounding error of ~1e-16 that tiny triangles are below."""
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    return np.einsum("ij,ij->i", a, np.cross(b - a, c - a))
+    return np.einsum("ij,ij->i", a, cross(b - a, c - a))
 
 
 def _cubic(S0, S1, F):
@@ -413,7 +414,7 @@ def _cubic(S0, S1, F):
     a, da = S0[F[:, 0]], D[F[:, 0]]
     u, du = S0[F[:, 1]] - a, D[F[:, 1]] - da
     v, dv = S0[F[:, 2]] - a, D[F[:, 2]] - da
-    uv, mid, dd = np.cross(u, v), np.cross(du, v) + np.cross(u, dv), np.cross(du, dv)
+    uv, mid, dd = cross(u, v), cross(du, v) + cross(u, dv), cross(du, dv)
     dot = lambda x, y: np.einsum("ij,ij->i", x, y)  # noqa: E731
     return np.stack([dot(a, uv), dot(da, uv) + dot(a, mid), dot(da, mid) + dot(a, dd), dot(da, dd)])
 
@@ -637,7 +638,7 @@ def repair_map(S, F, name="map", pinned=None) -> np.ndarray:
 
 def _vertex_areas(V, F):
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    area = 0.5 * np.linalg.norm(cross(b - a, c - a), axis=1)
     return np.bincount(F.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(V))
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshTopologyError, MultimorphError
+from ..mesh.measure import cross
 
 # the default: ico:5's vertex count, placed where the shapes need them (3-11x less error on the genus0 meshes)
 DEFAULT_GRID = "adaptive:10242"
@@ -122,7 +123,7 @@ def subdivide(S, F) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _outward(S, F) -> np.ndarray:
-    det = np.einsum("ij,ij->i", S[F[:, 0]], np.cross(S[F[:, 1]], S[F[:, 2]]))
+    det = np.einsum("ij,ij->i", S[F[:, 0]], cross(S[F[:, 1]], S[F[:, 2]]))
     F = F.copy()
     F[det < 0] = F[det < 0][:, ::-1]
     return F
@@ -217,7 +218,7 @@ def check_sphere_mesh(S, F, name="grid") -> None:
     if euler != 2:
         raise MeshTopologyError(f"{name}: the mesh has Euler characteristic {euler}, not 2 (a sphere)")
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    det = np.einsum("ij,ij->i", a, np.cross(b, c))
+    det = np.einsum("ij,ij->i", a, cross(b, c))
     den = 1.0 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
     total = 2.0 * np.arctan2(det, den).sum()
     if (det <= 0).all() and abs(total + 4 * np.pi) < 1e-6 * 4 * np.pi:

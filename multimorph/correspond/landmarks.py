@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import MultimorphError
 from ..mesh.io import read_limited
+from ..mesh.measure import cross
 from .grids import normalize
 
 MAX_BYTES = 16 * 1024 * 1024
@@ -185,9 +186,9 @@ def _reproducing_weights(X, F):
         ga = X[a] / np.einsum("ij,ij->i", X[a], Xv)[:, None] - Xv
         gb = X[b] / np.einsum("ij,ij->i", X[b], Xv)[:, None] - Xv
         la, lb = np.linalg.norm(ga, axis=1), np.linalg.norm(gb, axis=1)
-        cross = np.einsum("ij,ij->i", np.cross(ga, gb), Xv)
+        sine = np.einsum("ij,ij->i", cross(ga, gb), Xv)
         # tan(angle / 2) at v of this face, from its sine and cosine: stable for any angle
-        half = cross / np.maximum(la * lb + np.einsum("ij,ij->i", ga, gb), 1e-300)
+        half = sine / np.maximum(la * lb + np.einsum("ij,ij->i", ga, gb), 1e-300)
         rows += [v, v]
         cols += [a, b]
         vals += [half / np.maximum(la, 1e-300), half / np.maximum(lb, 1e-300)]
@@ -291,7 +292,7 @@ class _Relaxer:
     def _sweep_class(self, X, goal, g, verts, slot, steps):
         x = X[verts]
         a, b = X[g[:, 1]], X[g[:, 2]]
-        nrm = np.cross(a, b - a)
+        nrm = cross(a, b - a)
         length = np.linalg.norm(b - a, axis=1)
         nlen = np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)
         nrm_q = nrm / np.maximum(nlen * length, 1e-300)[:, None]  # (x - a) . nrm_q is q

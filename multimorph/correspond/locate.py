@@ -24,6 +24,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import MeshTopologyError
 from ..mesh.distance import spatial_order
+from ..mesh.measure import cross
 from .grids import normalize
 
 EPS = 1e-12
@@ -85,7 +86,7 @@ def build_index(S_map, F_map) -> MapIndex:
     if len(F) == 0:
         raise MeshTopologyError("sphere map: it has no faces to locate points in")
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    C = np.stack([np.cross(a, b), np.cross(b, c), np.cross(c, a)], axis=1)
+    C = np.stack([cross(a, b), cross(b, c), cross(c, a)], axis=1)
     length = np.linalg.norm(C, axis=2, keepdims=True)
     U = np.divide(C, length, out=np.zeros_like(C), where=length > 0)
     centroid = normalize(a + b + c)

@@ -45,6 +45,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import MultimorphError
+from ..mesh.measure import cross
 from .grids import normalize
 from .predicates import (
     ccw_order,
@@ -560,11 +561,11 @@ def _walk(ctx, M1, D1, M2, D2, loc2, tau, max_steps=WALK_STEPS):
         ends = ~bad & (st > 0)
         # the arc ends strictly inside P: there t must have been located (else search generally)
         bad |= ends & (loc2[t[act]] != P)
-        cross = ~bad & (st < 0)
+        crossing = ~bad & (st < 0)
         fallback[act[bad]] = True
-        out1.append(D1.pedge[P[cross], j[cross]])
-        out2.append(act[cross])
-        act, P = act[cross], D1.nbr[P[cross], j[cross]]
+        out1.append(D1.pedge[P[crossing], j[crossing]])
+        out2.append(act[crossing])
+        act, P = act[crossing], D1.nbr[P[crossing], j[crossing]]
     fallback[act] = True
     e1 = np.concatenate(out1) if out1 else np.zeros(0, np.int64)
     e2 = np.concatenate(out2) if out2 else np.zeros(0, np.int64)
@@ -637,7 +638,7 @@ def _crossings(ctx, M1, D1, M2, D2, e1, e2):
     mid1 = M1.X[D1.E[e1, 0]] + M1.X[D1.E[e1, 1]]
     mid2 = M2.X[D2.E[e2, 0]] + M2.X[D2.E[e2, 1]]
     la, lb = np.minimum(l1, l2), np.maximum(l1, l2)
-    Xc = np.cross(ctx.lnorm[la], ctx.lnorm[lb])
+    Xc = cross(ctx.lnorm[la], ctx.lnorm[lb])
     xn = np.linalg.norm(Xc, axis=1)
     sine = xn / (ctx.lnlen[la] * ctx.lnlen[lb])
     Xc = np.divide(Xc, xn[:, None], out=np.zeros_like(Xc), where=xn[:, None] > 0)
@@ -886,8 +887,8 @@ def _overlay(ctx, M1, M2, tau, final=False):
     x = X[vid]
     c = normalize(np.add.reduceat(x, start))
     ref = np.where((np.abs(c[:, 0]) < 0.6)[:, None], [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    b1 = normalize(np.cross(c, ref))
-    b2 = np.cross(c, b1)
+    b1 = normalize(cross(c, ref))
+    b2 = cross(c, b1)
     ang = np.arctan2(np.einsum("ij,ij->i", x, b2[gid]), np.einsum("ij,ij->i", x, b1[gid]))
     G = len(start)
     K = int(size.max())
@@ -985,8 +986,8 @@ def positions(ctx: Inputs, M: PolyMap) -> np.ndarray:
         out[c, v] = V[ids[v]]
         e = np.flatnonzero(kind == EDGE)
         i, j = E[ids[e], 0], E[ids[e], 1]
-        wa = np.linalg.norm(np.cross(x[e], S[i]), axis=1)
-        wb = np.linalg.norm(np.cross(x[e], S[j]), axis=1)
+        wa = np.linalg.norm(cross(x[e], S[i]), axis=1)
+        wb = np.linalg.norm(cross(x[e], S[j]), axis=1)
         t = np.divide(wa, wa + wb, out=np.full(len(e), 0.5), where=wa + wb > 0)[:, None]
         out[c, e] = (1 - t) * V[i] + t * V[j]
         f = np.flatnonzero(kind == FACE)
@@ -994,8 +995,8 @@ def positions(ctx: Inputs, M: PolyMap) -> np.ndarray:
         sa, sb, sc = S[tri[:, 0]], S[tri[:, 1]], S[tri[:, 2]]
         p = x[f]
         w = np.stack(
-            [np.einsum("ij,ij->i", p, np.cross(sb, sc)), np.einsum("ij,ij->i", sa, np.cross(p, sc)),
-             np.einsum("ij,ij->i", sa, np.cross(sb, p))], axis=1,
+            [np.einsum("ij,ij->i", p, cross(sb, sc)), np.einsum("ij,ij->i", sa, cross(p, sc)),
+             np.einsum("ij,ij->i", sa, cross(sb, p))], axis=1,
         ).clip(min=0.0)  # fmt: skip
         total = w.sum(axis=1, keepdims=True)
         w = np.divide(w, total, out=np.full_like(w, 1 / 3), where=total > 0)

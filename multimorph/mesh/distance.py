@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .measure import cross
+
 NEIGHBOURS = 8  # nearest pieces (in 4-d) per point searched at once; points whose answer lies farther go to `_within`
 REACH = 1.5  # the nearest pieces are searched within this many R
 WORKERS = 1  # KD-tree query threads
@@ -83,12 +85,12 @@ def _face_table(a, b, c):
     """Per-face constants (18, m) for `_closest_soa` of the triangles a, b, c (each (m, 3)), the
     degenerate flag (m,) and the normals ab x ac (m, 3)."""
     ab, ac = b - a, c - a
-    n = np.cross(ab, ac)
+    n = cross(ab, ac)
     nn = _dot(n, n)
     degenerate = _degenerate(ab, ac, n)
     inv = np.divide(1.0, nn, out=np.zeros_like(nn), where=~degenerate)[:, None]
-    g = np.cross(ac, n) * inv
-    h = np.cross(n, ab) * inv
+    g = cross(ac, n) * inv
+    h = cross(n, ab) * inv
     T = np.concatenate([a.T, ab.T, ac.T, g.T, h.T, [_dot(ab, ab), _dot(ab, ac), _dot(ac, ac)]])
     return np.ascontiguousarray(T), degenerate, n
 
@@ -376,7 +378,7 @@ def sample_surface(V, F, count: int, seed: int = 0, return_faces: bool = False):
     count = max(int(count), 0)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     ab, ac = b - a, c - a
-    area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=1)
+    area = 0.5 * np.linalg.norm(cross(ab, ac), axis=1)
     rng = np.random.default_rng(seed)
     total = area.sum()
     if total > 0:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .measure import face_areas  # (m,), re-exported: laplacian.face_areas
+from .measure import cross, face_areas  # face_areas (m,), re-exported: laplacian.face_areas
 
 
 def cotangents(V, F) -> np.ndarray:
@@ -15,8 +15,8 @@ def cotangents(V, F) -> np.ndarray:
         u = V[F[:, (k + 1) % 3]] - V[F[:, k]]
         v = V[F[:, (k + 2) % 3]] - V[F[:, k]]
         # cot = cos/sin = (u·v)/|u×v|; a degenerate corner gets a large finite value, not inf
-        cross = np.linalg.norm(np.cross(u, v), axis=1)
-        cot[:, k] = np.einsum("ij,ij->i", u, v) / np.maximum(cross, 1e-300)
+        sine = np.linalg.norm(cross(u, v), axis=1)
+        cot[:, k] = np.einsum("ij,ij->i", u, v) / np.maximum(sine, 1e-300)
     return cot
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MultimorphError
-from .measure import face_cross, face_normals
+from .measure import cross, face_cross, face_normals
 
 __all__ = ["WEIGHTINGS", "CreaseNormals", "corner_normals", "face_normals", "indexed_normals", "split_vertices"]
 
@@ -39,7 +39,7 @@ def _corner_angles(V, F) -> np.ndarray:
         u = V[F[:, (k + 1) % 3]] - V[F[:, k]]
         v = V[F[:, (k + 2) % 3]] - V[F[:, k]]
         # atan2(|u x v|, u·v) is accurate for every angle, unlike acos of a normalized dot
-        A[:, k] = np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
+        A[:, k] = np.arctan2(np.linalg.norm(cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
     return A
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MultimorphError
+from ..mesh.measure import cross
 from ..mesh.normals import CreaseNormals, corner_normals
 
 FOV_Y = 30.0  # degrees
@@ -124,7 +125,7 @@ def _look(view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     az, el = (math.radians(x) for x in view)
     back = np.array([math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az)])
     up = np.array([-math.sin(el) * math.sin(az), math.cos(el), -math.sin(el) * math.cos(az)])
-    right = np.cross(up, back)
+    right = cross(up, back)
     return right, up, back
 
 
@@ -538,7 +539,7 @@ class Renderer:
         if not closed[1]:
             return None
         T = corners.reshape(-1, 3, 3).astype(np.float64)
-        volume = np.einsum("ij,ij->", T[:, 0], np.cross(T[:, 1], T[:, 2]))
+        volume = np.einsum("ij,ij->", T[:, 0], cross(T[:, 1], T[:, 2]))
         scale = float(np.prod(corners.max(axis=0) - corners.min(axis=0))) or 1.0
         if abs(volume) < 1e-6 * scale:
             return None  # flat or self-cancelling: no side to trust

@@ -36,6 +36,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..errors import MeshTopologyError
 from ..mesh.laplacian import face_areas, vertex_areas
+from ..mesh.measure import cross
 from . import foldfree
 from .foldfree import _normalize
 from .quality import coverage_error, solid_angles
@@ -99,7 +100,7 @@ def _cot(X, F):
     if X.shape[1] == 2:
         area2 = np.abs(e[1][:, 0] * e[2][:, 1] - e[1][:, 1] * e[2][:, 0])
     else:
-        area2 = np.linalg.norm(np.cross(e[1], e[2]), axis=1)
+        area2 = np.linalg.norm(cross(e[1], e[2]), axis=1)
     scale = sum(np.einsum("ij,ij->i", x, x) for x in e)
     area2 = np.maximum(area2, 1e-12 * scale + 1e-300)
     # cot of corner k = -(e_{k+1} . e_{k+2}) / 2A
@@ -124,16 +125,16 @@ def _laplacian(F, w, n):
 def _frame(p):
     """Unit vectors e1, e2 completing p (3,) to a right-handed orthonormal frame."""
     a = np.array([1.0, 0.0, 0.0]) if abs(p[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(p, a)
+    e1 = cross(p, a)
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(p, e1)
+    return e1, cross(p, e1)
 
 
 def _frames(X):
     """Tangent frames (e1, e2), each (k, 3), at the unit vectors X (k, 3)."""
     a = np.where(np.abs(X[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    e1 = _normalize(np.cross(X, a))
-    return e1, np.cross(X, e1)
+    e1 = _normalize(cross(X, a))
+    return e1, cross(X, e1)
 
 
 # ---------------------------------------------------------------- linear solvers
@@ -492,11 +493,11 @@ def _relax(S, F, target, color, active, backtracks=6):
         k = len(verts)
         inv = np.repeat(np.arange(k), np.diff(np.append(start, len(fc))))
         b, cc = S[fc[:, 1]], S[fc[:, 2]]
-        nrm = np.cross(b, cc)  # det(x, b, c) = x . (b x c): linear in x
+        nrm = cross(b, cc)  # det(x, b, c) = x . (b x c): linear in x
         x = S[verts]
         xi = x[inv]
         # det in the edge form (quality.orientation): positive on every face of a fold-free map
-        d0 = np.einsum("ij,ij->i", xi, np.cross(b - xi, cc - xi))
+        d0 = np.einsum("ij,ij->i", xi, cross(b - xi, cc - xi))
         tt = target[ff]
         sig = solid_angles(S, F[ff]) / tt
         e1, e2 = _frames(x)
@@ -534,7 +535,7 @@ def _relax(S, F, target, color, active, backtracks=6):
             S[verts[tv]] = _normalize(x[tv] + alpha[tv, None] * step[tv])
             # det in the form quality.orientation uses, so that what is kept here passes its check
             cx = S[fc[e, 0]]
-            ok = np.einsum("ij,ij->i", cx, np.cross(b[e] - cx, cc[e] - cx)) > 0.0
+            ok = np.einsum("ij,ij->i", cx, cross(b[e] - cx, cc[e] - cx)) > 0.0
             sn = solid_angles(S, F[ff[e]]) / tt[e]
             e_new = np.bincount(inv[e], np.where(ok, tt[e] * (sn + 1.0 / np.where(ok, sn, 1.0)), np.inf), k)
             good = todo & (e_new <= energy)
@@ -582,7 +583,7 @@ def _newton_step(S, F, target, damping, order=None, tries=8):
     scale = sigma / det
     for k in range(3):
         v = F[:, k]
-        nrm = np.cross(S[F[:, (k + 1) % 3]], S[F[:, (k + 2) % 3]])
+        nrm = cross(S[F[:, (k + 1) % 3]], S[F[:, (k + 2) % 3]])
         rows += [face, face]
         cols += [2 * v, 2 * v + 1]
         vals += [scale * np.einsum("ij,ij->i", e1[v], nrm), scale * np.einsum("ij,ij->i", e2[v], nrm)]

@@ -32,6 +32,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from ..mesh.laplacian import adjacency, cotangents, face_areas, vertex_areas
+from ..mesh.measure import cross
 from . import mobius, quality
 from .tutte import (centre_if_safe, edge_lengths_graph, harmonic_disk, laplacian_from_weights, one_ring, planar_folds,
                     puncture_vertex, spd_solver)
@@ -75,7 +76,7 @@ def ring_inversion(V, p, ring) -> np.ndarray:
     e = V[ring] - V[p]
     r = np.linalg.norm(e, axis=1)
     e_next = np.roll(e, -1, axis=0)
-    ang = np.arctan2(np.linalg.norm(np.cross(e, e_next), axis=1), np.einsum("ij,ij->i", e, e_next))
+    ang = np.arctan2(np.linalg.norm(cross(e, e_next), axis=1), np.einsum("ij,ij->i", e, e_next))
     theta = np.concatenate([[0.0], np.cumsum(ang)[:-1]]) * (2.0 * np.pi / ang.sum())
     return np.exp(-1j * theta) / r
 
@@ -87,7 +88,7 @@ def beltrami_to_mesh(z, V, F) -> np.ndarray:
     e1v, e2v = b - a, c - a
     l1 = np.linalg.norm(e1v, axis=1)
     l2 = np.linalg.norm(e2v, axis=1)
-    theta = np.arctan2(np.linalg.norm(np.cross(e1v, e2v), axis=1), np.einsum("ij,ij->i", e1v, e2v))
+    theta = np.arctan2(np.linalg.norm(cross(e1v, e2v), axis=1), np.einsum("ij,ij->i", e1v, e2v))
     d1 = l1.astype(np.complex128)
     d2 = l2 * np.exp(1j * theta)
     e1 = z[F[:, 1]] - z[F[:, 0]]
@@ -382,7 +383,7 @@ def fix_slivers(S, F, max_faces: int = 64) -> tuple[np.ndarray, int]:
         ang = quality._corner_angles(S, tri[None])[0]
         for k in np.argsort(-ang):  # the corner at the obtuse angle first
             x, y, z = tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]
-            n = np.cross(S[y], S[z])
+            n = cross(S[y], S[z])
             size = np.linalg.norm(n)
             if not size > 0:
                 continue

@@ -19,6 +19,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshTopologyError
 from ..mesh.laplacian import adjacency
+from ..mesh.measure import cross
 from .quality import orientation  # det[a, b, c] per face, re-exported: foldfree.orientation
 
 # fraction of the exact distance to the first degenerate face that a safe step goes
@@ -39,7 +40,7 @@ def path_cubics(S0, S1, F):
     a, b, c = S0[F[:, 0]], S0[F[:, 1]], S0[F[:, 2]]
     D = S1 - S0
     da, db, dc = D[F[:, 0]], D[F[:, 1]], D[F[:, 2]]
-    bc, dbc, bdc, dbdc = np.cross(b, c), np.cross(db, c), np.cross(b, dc), np.cross(db, dc)
+    bc, dbc, bdc, dbdc = cross(b, c), cross(db, c), cross(b, dc), cross(db, dc)
     dot = lambda x, y: np.einsum("ij,ij->i", x, y)  # noqa: E731
     return np.stack([
         dot(a, bc),
@@ -208,7 +209,7 @@ def _kernel_pass(S, F, free, sweeps):
         for c in np.unique(color[active]):
             sel = Fc[active[Fc[:, 0]] & (color[Fc[:, 0]] == c)]
             verts, inv = np.unique(sel[:, 0], return_inverse=True)
-            nrm = np.cross(S[sel[:, 1]], S[sel[:, 2]])
+            nrm = cross(S[sel[:, 1]], S[sel[:, 2]])
             nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
             x = S[verts]
             margin = np.einsum("ij,ij->i", x[inv], nrm)
@@ -227,7 +228,7 @@ def _kernel_pass(S, F, free, sweeps):
             # besides the perceptron direction, try a fan of tangent directions: a kernel that is
             # a thin sliver sideways of the push is found too
             e1 = push
-            e2 = np.cross(x, e1)
+            e2 = cross(x, e1)
             best_gain, best_x = worst.copy(), x.copy()
             for angle in _ANGLES:
                 d = np.cos(angle) * e1 + np.sin(angle) * e2

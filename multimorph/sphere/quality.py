@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh.measure import face_areas
+from ..mesh.measure import cross, face_areas
 
 
 def corners(X, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -25,14 +25,14 @@ def orientation(S, F) -> np.ndarray:
     """det[a, b, c] per face, (m,): positive where the spherical triangle is counter-clockwise
     seen from outside (as a · ((b − a) × (c − a)), see the module docstring)."""
     a, b, c = corners(S, F)
-    return np.einsum("ij,ij->i", a, np.cross(b - a, c - a))
+    return np.einsum("ij,ij->i", a, cross(b - a, c - a))
 
 
 def solid_angles(S, F, det=None) -> np.ndarray:
     """Signed solid angle of every spherical triangle, (m,), in steradians. det (m,), optional:
     `orientation(S, F)`, if already computed."""
     a, b, c = corners(S, F)
-    num = np.einsum("ij,ij->i", a, np.cross(b - a, c - a)) if det is None else det
+    num = np.einsum("ij,ij->i", a, cross(b - a, c - a)) if det is None else det
     den = 1.0 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
     return 2.0 * np.arctan2(num, den)
 
@@ -69,7 +69,7 @@ def _corner_angles(X, F):
     for k in range(3):
         u = P[(k + 1) % 3] - P[k]
         v = P[(k + 2) % 3] - P[k]
-        angles[:, k] = np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
+        angles[:, k] = np.arctan2(np.linalg.norm(cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
     return angles
 
 

@@ -14,6 +14,7 @@ import re
 import numpy as np
 
 from ...errors import MeshFormatError
+from ..measure import cross
 from .obj import counts_per_line, parse_floats, strip_bom, token_starts
 
 EXTENSIONS = (".stl",)
@@ -140,7 +141,7 @@ def weld(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def write(f, V, F):
     """Write V (n, 3) and F (m, 3) as binary STL with unit face normals (zero for degenerate faces)."""
     T = V[F]
-    normal = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    normal = cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
     length = np.linalg.norm(normal, axis=1, keepdims=True)
     normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
     records = np.zeros(len(F), dtype=_RECORD)
