@@ -216,6 +216,30 @@ def test_a_valid_map_with_triangles_below_the_float_spacing_is_taken(stage):
         assert_watertight_outward(ms.P, ms.F)
 
 
+def test_a_map_too_squeezed_to_resample_is_refused_with_what_to_do():
+    """The conformal and Tutte maps of a hose of aspect 30 are fold-free (`embed` proves it with the
+    determinant accurate on tiny triangles), but half their faces are below the float spacing:
+    no stage can locate points in them or rotate them. The error says so and names the method
+    that works, instead of calling the map folded or the mesh unclean."""
+    import multimorph
+    from multimorph.correspond.compatible import make_compatible
+
+    V, F = make("hose", 32, aspect=30.0)
+    ball = make("sphere", 16)
+    advice = r"faces are below the float spacing.*use the area-preserving map \(embed method 'area'"
+    for method in ("conformal", "tutte"):
+        S, info = multimorph.embed(V, F, method=method, return_info=True)
+        assert info["folds"] == 0 and info["fallback"] is None
+        with pytest.raises(MeshTopologyError, match=r"^hose \(sphere map\): the map has no folds, but faces too "
+                                                    r"small to locate points in; \d+ of its 19588 " + advice):
+            remesh([(V, F), ball], [S, normalize(ball[0])], names=["hose", "ball"], grid="ico:2")
+        with pytest.raises(MultimorphError, match=r"^hose: the aligned sphere map folds and cannot be repaired; "
+                                                  r"\d+ of its 19588 " + advice):
+            make_compatible([(V, F), ball], ["hose", "ball"], grid="ico:2", align="rigid", embed_method=method)
+    ms, _ = make_compatible([(V, F), ball], ["hose", "ball"], grid="ico:2", align="rigid")
+    assert ms.P.shape == (2, 162, 3)
+
+
 def test_maps_checked_in_worker_processes_are_refused_by_name(shapes, monkeypatch):
     """Large sets check their maps in worker processes: the error is the same, for the first
     shape whose map folds."""

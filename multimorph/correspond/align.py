@@ -614,6 +614,18 @@ def _boost_gradually(S, F, c, steps=BOOST_STEPS):
     return X
 
 
+def precision_hint(S, F) -> str:
+    """'' if no face of the map S (n, 3), F (m, 3) is below the float spacing (`orientation` under
+    MIN_DET, or the plain a . (b x c) not positive), else what to do about it, to end an error."""
+    stable, plain = _both_dets(S, F)
+    k = int(np.count_nonzero((stable < MIN_DET) | (plain <= 0.0)))
+    if k == 0:
+        return ""
+    return (f"; {k} of its {len(F)} faces are below the float spacing, as conformal and Tutte maps "
+            "squeeze the ends of long shapes: use the area-preserving map (embed method 'area', "
+            "the default)")
+
+
 def repair_map(S, F, name="map", pinned=None) -> np.ndarray:
     """S (n, 3) normalized stably, its sub-precision triangles re-embedded (`condition_map`), and
     what still folds untangled locally (`foldfree.untangle`, unless pinned vertices are given).
@@ -622,13 +634,16 @@ def repair_map(S, F, name="map", pinned=None) -> np.ndarray:
 
     X = condition_map(stable_normalize(S), F, pinned)
     rounds = 0 if pinned is None else UNTANGLE_ROUNDS
+    hint = precision_hint(S, F)  # the given map's tiny faces, if any, are what folds
     while not is_fold_free(X, F):
         if rounds == UNTANGLE_ROUNDS:
-            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired")
+            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired{hint}")
         rounds += 1
         try:
             X = condition_map(stable_normalize(untangle(X, F, name=name)), F)
         except MultimorphError as exc:
+            if hint:  # the untangling's advice (check the mesh) would mislead: the map is the cause
+                raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired{hint}") from None
             raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired ({exc})") from None
     return X
 

@@ -74,7 +74,7 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     stem), whose plain determinant a . (b x c), which point location relies on, is rounding
     noise."""
     from ..mesh.io import validate
-    from .align import condition_map, orientation, stable_normalize  # align builds on this module: imported here
+    from .align import condition_map, orientation, precision_hint, stable_normalize  # align builds on this module
     from .parallel import parallel_map
 
     if len(maps) != len(meshes):
@@ -98,8 +98,12 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     def prepared(i):
         _, F, S = out[i]
         S = stable_normalize(S)
-        if (orientation(S, F) > 0).all():  # folds are the caller's to fix: refused below
-            S = condition_map(S, F)
+        if not (orientation(S, F) > 0).all():  # folds are the caller's to fix
+            check_sphere_mesh(S, F, f"{names[i]} (sphere map)")
+        S = condition_map(S, F)
+        if not (plain_orientation(S, F) > 0).all():  # not folded: faces below the float spacing
+            raise MeshTopologyError(f"{names[i]} (sphere map): the map has no folds, but faces too small to "
+                                    f"locate points in{precision_hint(S, F)}")
         check_sphere_mesh(S, F, f"{names[i]} (sphere map)")
         return S
 
@@ -122,8 +126,15 @@ def subdivide(S, F) -> tuple[np.ndarray, np.ndarray]:
     return S, F
 
 
+def plain_orientation(S, F) -> np.ndarray:
+    """The plain determinant a . (b x c) (m,) of every spherical triangle of S (k, 3), F (m, 3), as
+    point location's edge planes see it: rounding noise on triangles below the float spacing,
+    where `sphere.quality.orientation` is accurate."""
+    return np.einsum("ij,ij->i", S[F[:, 0]], cross(S[F[:, 1]], S[F[:, 2]]))
+
+
 def _outward(S, F) -> np.ndarray:
-    det = np.einsum("ij,ij->i", S[F[:, 0]], cross(S[F[:, 1]], S[F[:, 2]]))
+    det = plain_orientation(S, F)
     F = F.copy()
     F[det < 0] = F[det < 0][:, ::-1]
     return F
@@ -218,7 +229,7 @@ def check_sphere_mesh(S, F, name="grid") -> None:
     if euler != 2:
         raise MeshTopologyError(f"{name}: the mesh has Euler characteristic {euler}, not 2 (a sphere)")
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    det = np.einsum("ij,ij->i", a, cross(b, c))
+    det = plain_orientation(S, F)
     den = 1.0 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
     total = 2.0 * np.arctan2(det, den).sum()
     if (det <= 0).all() and abs(total + 4 * np.pi) < 1e-6 * 4 * np.pi:
