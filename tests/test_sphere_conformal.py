@@ -418,3 +418,20 @@ def test_centring_never_folds_a_sliver(seed, strength, eps):
     assert repaired == 0
     assert_bijective(P, F, len(V))
     assert np.linalg.norm(w @ P / w.sum()) <= start
+
+
+@pytest.mark.parametrize("name", ["bunny.obj", "hammer.obj", "fandisk.obj"])
+def test_edge_lengths_graph_holds_every_edge_once_with_its_length(name):
+    """The shortest-path graph that places the puncture, built from the half-edges i -> j with
+    i < j: against the undirected edges found by sorting all of them."""
+    import scipy.sparse as sp
+
+    from conftest import MESHES
+    from multimorph.sphere.tutte import edge_lengths_graph
+
+    V, F = multimorph.read(MESHES / "genus0" / name)
+    E = np.unique(np.sort(np.stack([F.ravel(), np.roll(F, -1, axis=1).ravel()], axis=1), axis=1), axis=0)
+    G = edge_lengths_graph(V, F)
+    assert G.nnz == len(E) == len(F) * 3 // 2
+    expected = sp.csr_matrix((np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1), (E[:, 0], E[:, 1])), shape=G.shape)
+    assert abs(G - expected).max() == 0.0

@@ -19,12 +19,16 @@ from .sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
 
 
 def edge_lengths_graph(V, F) -> sp.csr_matrix:
-    """Sparse (n, n) upper-triangular matrix of edge lengths, for shortest paths."""
-    A = sp.triu(adjacency(F, len(V)), 1).tocoo()
-    lengths = np.linalg.norm(V[A.row] - V[A.col], axis=1)
+    """Sparse (n, n) upper-triangular matrix of edge lengths, for shortest paths. F (m, 3) must be
+    closed and consistently oriented (every map here checks that first): each edge is then the
+    half-edge i -> j with i < j of exactly one face, and no adjacency matrix need be built."""
+    i, j = F.ravel(), np.roll(F, -1, axis=1).ravel()
+    up = i < j
+    i, j = i[up], j[up]
+    lengths = np.linalg.norm(V[i] - V[j], axis=1)
     # a zero-length edge would vanish from the sparse graph: keep it, tiny
     lengths = np.maximum(lengths, 1e-300)
-    return sp.csr_matrix((lengths, (A.row, A.col)), shape=(len(V), len(V)))
+    return sp.csr_matrix((lengths, (i, j)), shape=(len(V), len(V)))
 
 
 def min_corner_angle_per_vertex(V, F, cot=None) -> np.ndarray:
