@@ -760,8 +760,8 @@ def _search_rotations(ref, shape, keep):
         tree_k, table_k = (shape.coarse_tree, shape.coarse) if coarse else (shape.sphere_tree, None)
         tree_0, table_0 = (ref.coarse_tree, ref.coarse) if coarse else (ref.sphere_tree, None)
         # R carries shape's sphere onto ref's: ref's samples read shape at R^T g, and back
-        _, j = tree_k.query(np.einsum("rji,kj->rki", Rs, ref.sphere[i0]).reshape(-1, 3), workers=WORKERS)
-        _, l = tree_0.query(np.einsum("rij,kj->rki", Rs, shape.sphere[ik]).reshape(-1, 3), workers=WORKERS)
+        _, j = tree_k.query(np.matmul(ref.sphere[i0], Rs).reshape(-1, 3), workers=WORKERS)
+        _, l = tree_0.query(np.matmul(shape.sphere[ik], Rs.transpose(0, 2, 1)).reshape(-1, 3), workers=WORKERS)
         j = j if table_k is None else table_k[j]
         l = l if table_0 is None else table_0[l]
         d1 = ((shape.points[j].reshape(len(Rs), -1, 3) - ref.points[i0]) ** 2).sum(axis=2).mean(axis=1)
@@ -898,7 +898,8 @@ def _field_rotation(ref, shape):
             G = icosphere(level)[0]
             grids[level] = (G, f0[tree0.query(G)[1]])
         G, g0 = grids[level]
-        values = read(np.einsum("rji,kj->rki", Rs, G).reshape(-1, 3))  # at R^T g
+        # at R^T g: the rows of G R (matmul: ten times faster than the same einsum)
+        values = read(np.matmul(G, Rs).reshape(-1, 3))
         return ((values.reshape(len(Rs), -1) - g0) ** 2).mean(axis=1)
 
     Rs = quasi_uniform_rotations(FIELD_ROTATIONS)
@@ -908,7 +909,7 @@ def _field_rotation(ref, shape):
     Rs, e = Rs[keep], e[keep]
     for radius in FIELD_BALLS:
         ball = _ball_rotations(FIELD_BALL_ROTATIONS, radius)
-        cand = np.einsum("rij,bjk->rbik", Rs, ball).reshape(-1, 3, 3)
+        cand = np.matmul(Rs[:, None], ball[None]).reshape(-1, 3, 3)
         ec = rank(cand, FIELD_FINE_LEVEL).reshape(len(Rs), -1)
         best = np.argmin(ec, axis=1)
         Rs, e = cand.reshape(len(Rs), -1, 3, 3)[np.arange(len(Rs)), best], ec[np.arange(len(Rs)), best]
