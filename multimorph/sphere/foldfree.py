@@ -209,12 +209,15 @@ def _kernel_pass(S, F, free, sweeps):
         for c in np.unique(color[active]):
             sel = Fc[active[Fc[:, 0]] & (color[Fc[:, 0]] == c)]
             verts, inv = np.unique(sel[:, 0], return_inverse=True)
+            # each moving vertex's faces as one run (of `by_vertex`), so that per-vertex minima
+            # are reduceats, many times faster than minimum.at
+            by_vertex = np.argsort(inv, kind="stable")
+            start = np.searchsorted(inv[by_vertex], np.arange(len(verts)))
             nrm = cross(S[sel[:, 1]], S[sel[:, 2]])
             nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
             x = S[verts]
             margin = np.einsum("ij,ij->i", x[inv], nrm)
-            worst = np.full(len(verts), np.inf)
-            np.minimum.at(worst, inv, margin)
+            worst = np.minimum.reduceat(margin[by_vertex], start)
             push = np.zeros((len(verts), 3))
             np.add.at(push, inv, nrm * (margin <= eps)[:, None])
             push -= np.einsum("ij,ij->i", push, x)[:, None] * x
@@ -223,22 +226,26 @@ def _kernel_pass(S, F, free, sweeps):
             if not ok.any():
                 continue
             push[ok] /= length[ok, None]
-            edge = np.full(len(verts), np.inf)
-            np.minimum.at(edge, inv, np.linalg.norm(S[sel[:, 1]] - S[sel[:, 0]], axis=1))
+            edge = np.minimum.reduceat(np.linalg.norm(S[sel[:, 1]] - S[sel[:, 0]], axis=1)[by_vertex], start)
             # besides the perceptron direction, try a fan of tangent directions: a kernel that is
             # a thin sliver sideways of the push is found too
             e1 = push
             e2 = cross(x, e1)
             best_gain, best_x = worst.copy(), x.copy()
+            k, faces = len(verts), np.tile(nrm[by_vertex], (len(_STEPS), 1))
+            starts = (start[None, :] + len(sel) * np.arange(len(_STEPS))[:, None]).ravel()
             for angle in _ANGLES:
                 d = np.cos(angle) * e1 + np.sin(angle) * e2
-                for step in _STEPS:
-                    y = _normalize(x + (step * edge)[:, None] * d)
-                    w = np.full(len(verts), np.inf)
-                    np.minimum.at(w, inv, np.einsum("ij,ij->i", y[inv], nrm))
-                    better = ok & (w > best_gain)
-                    best_gain[better] = w[better]
-                    best_x[better] = y[better]
+                # all step lengths at once, (steps, k, 3); the first longest gain wins, as if
+                # they were tried one after another keeping only strict improvements
+                y = _normalize((x + (_STEPS[:, None] * edge)[:, :, None] * d).reshape(-1, 3)).reshape(-1, k, 3)
+                w = np.minimum.reduceat(np.einsum("ij,ij->i", y[:, inv[by_vertex]].reshape(-1, 3), faces),
+                                        starts).reshape(len(_STEPS), k)
+                pick = np.argmax(w, axis=0)
+                w, y = w[pick, np.arange(k)], y[pick, np.arange(k)]
+                better = ok & (w > best_gain)
+                best_gain[better] = w[better]
+                best_x[better] = y[better]
             S[verts] = best_x
     return S
 
