@@ -634,17 +634,17 @@ def repair_map(S, F, name="map", pinned=None) -> np.ndarray:
 
     X = condition_map(stable_normalize(S), F, pinned)
     rounds = 0 if pinned is None else UNTANGLE_ROUNDS
-    hint = precision_hint(S, F)  # the given map's tiny faces, if any, are what folds
     while not is_fold_free(X, F):
         if rounds == UNTANGLE_ROUNDS:
-            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired{hint}")
+            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired{precision_hint(S, F)}")
         rounds += 1
         try:
             X = condition_map(stable_normalize(untangle(X, F, name=name)), F)
         except MultimorphError as exc:
-            if hint:  # the untangling's advice (check the mesh) would mislead: the map is the cause
-                raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired{hint}") from None
-            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired ({exc})") from None
+            # where the given map's tiny faces are what folds, the untangling's advice (check the
+            # mesh) would mislead
+            reason = precision_hint(S, F) or f" ({exc})"
+            raise MultimorphError(f"{name}: the aligned sphere map folds and cannot be repaired{reason}") from None
     return X
 
 
