@@ -53,7 +53,8 @@ from scipy.spatial.transform import Rotation
 from ..mesh.laplacian import adjacency
 from ..errors import MultimorphError
 from ..mesh.measure import cross
-from .grids import normalize
+from ..sphere.quality import orientation  # det[a, b, c], accurate on tiny triangles; re-exported
+from .grids import normalize, plain_orientation
 from .locate import barycentric, build_index, locate
 from .parallel import parallel_map
 
@@ -388,24 +389,11 @@ def fit_mobius(A, B, w=None, start=None, max_boost=MAX_BOOST) -> np.ndarray:
     return params(x0 + step)
 
 
-def _folds(S, F):
-    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    return np.einsum("ij,ij->i", a, cross(b, c)) <= 0.0
-
-
 def _both_dets(S, F) -> tuple[np.ndarray, np.ndarray]:
-    """`orientation` (m,) and the plain a . (b x c) (m,) that `_folds` tests, bit for bit, from
-    one gather of the corners: the checks of every moved map need both."""
+    """`orientation` (m,) and the plain a . (b x c) (m,) (`grids.plain_orientation`), bit for bit,
+    from one gather of the corners: the checks of every moved map need both."""
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
     return np.einsum("ij,ij->i", a, cross(b - a, c - a)), np.einsum("ij,ij->i", a, cross(b, c))
-
-
-def orientation(S, F) -> np.ndarray:
-    """det[a, b, c] of every face (m,) of the map S (n, 3), computed as a . ((b - a) x (c - a)):
-    equal to a . (b x c) in exact arithmetic, but accurate relative to the triangle's size, where
-    a . (b x c) carries an absolute rounding error of ~1e-16 that tiny triangles are below."""
-    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    return np.einsum("ij,ij->i", a, cross(b - a, c - a))
 
 
 def _cubic(S0, S1, F):
@@ -475,7 +463,7 @@ def is_fold_free(S, F) -> bool:
     """Whether every face of the map S (n, 3), F (m, 3) is positively oriented, by `orientation`
     and by the plain a . (b x c) that later stages check, also after S is normalized once more."""
     stable, plain = _both_dets(S, F)
-    return not ((stable <= 0).any() or (plain <= 0).any() or _folds(normalize(S), F).any())
+    return not ((stable <= 0).any() or (plain <= 0).any() or (plain_orientation(normalize(S), F) <= 0).any())
 
 
 def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.ndarray:

@@ -74,7 +74,8 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     stem), whose plain determinant a . (b x c), which point location relies on, is rounding
     noise."""
     from ..mesh.io import validate
-    from .align import condition_map, orientation, precision_hint, stable_normalize  # align builds on this module
+    from ..sphere.quality import orientation
+    from .align import condition_map, precision_hint, stable_normalize  # align builds on this module
     from .parallel import parallel_map
 
     if len(maps) != len(meshes):

@@ -212,7 +212,8 @@ def _kernel_pass(S, F, free, sweeps):
             # each moving vertex's faces as one run (of `by_vertex`), so that per-vertex minima
             # are reduceats, many times faster than minimum.at
             by_vertex = np.argsort(inv, kind="stable")
-            start = np.searchsorted(inv[by_vertex], np.arange(len(verts)))
+            owner = inv[by_vertex]
+            start = np.searchsorted(owner, np.arange(len(verts)))
             nrm = cross(S[sel[:, 1]], S[sel[:, 2]])
             nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
             x = S[verts]
@@ -239,7 +240,7 @@ def _kernel_pass(S, F, free, sweeps):
                 # all step lengths at once, (steps, k, 3); the first longest gain wins, as if
                 # they were tried one after another keeping only strict improvements
                 y = _normalize((x + (_STEPS[:, None] * edge)[:, :, None] * d).reshape(-1, 3)).reshape(-1, k, 3)
-                w = np.minimum.reduceat(np.einsum("ij,ij->i", y[:, inv[by_vertex]].reshape(-1, 3), faces),
+                w = np.minimum.reduceat(np.einsum("ij,ij->i", y[:, owner].reshape(-1, 3), faces),
                                         starts).reshape(len(_STEPS), k)
                 pick = np.argmax(w, axis=0)
                 w, y = w[pick, np.arange(k)], y[pick, np.arange(k)]
