@@ -303,6 +303,35 @@ def test_stereographic_round_trip(x, y):
         assert np.allclose(mobius.inverse_stereographic_south(1 / z), S, atol=1e-12)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1.0, 1e-3, 1e-6]))
+def test_cotangents_and_areas_are_those_of_the_corner_angles(seed, thin):
+    # cot by arccos of each corner's angle, on random triangles flattened to caps and needles by
+    # `thin`
+    from multimorph.mesh.laplacian import cotangents
+
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=(2, 200, 3))
+    c = a + rng.uniform(-0.5, 1.5, size=(200, 1)) * (b - a) + thin * rng.normal(size=(200, 3))
+    V = np.concatenate([a, b, c])
+    F = np.arange(600).reshape(3, 200).T
+    cot, area = cotangents(V, F, return_areas=True)
+    assert np.array_equal(cot, cotangents(V, F))
+    for k in range(3):
+        u = V[F[:, (k + 1) % 3]] - V[F[:, k]]
+        w = V[F[:, (k + 2) % 3]] - V[F[:, k]]
+        cos = np.einsum("ij,ij->i", u, w) / (np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1))
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        # arccos loses digits near 0 and pi: compare the angles the cotangents give
+        assert np.abs(np.arctan2(1.0, cot[:, k]) - angle).max() < 1e-6
+    # area: numpy's cross product at each face's largest angle (of its two shortest sides)
+    P = np.stack([V[F[:, k]] for k in range(3)], axis=1)
+    k = np.argmax(np.stack([np.linalg.norm(P[:, (j + 2) % 3] - P[:, (j + 1) % 3], axis=1) for j in range(3)], 1), 1)
+    r = np.arange(len(F))
+    ref = 0.5 * np.linalg.norm(np.cross(P[r, (k + 1) % 3] - P[r, k], P[r, (k + 2) % 3] - P[r, k]), axis=1)
+    assert np.allclose(area, ref, rtol=1e-6, atol=0.0)
+
+
 def test_nested_dissection_order_solves_exactly_with_less_fill():
     import scipy.sparse.linalg as spla
 

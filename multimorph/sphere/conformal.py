@@ -210,7 +210,7 @@ def one_pole_map(V, F, p=None, max_passes: int = 4) -> tuple[np.ndarray, dict]:
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     n = len(V)
-    cot = cotangents(V, F)
+    cot, areas = cotangents(V, F, return_areas=True)
     if p is None:
         p = puncture_vertex(V, F, cot)
     ring = one_ring(F, p)
@@ -230,7 +230,7 @@ def one_pole_map(V, F, p=None, max_passes: int = 4) -> tuple[np.ndarray, dict]:
     in_star[p] = True
     good = ~np.take(in_star, F).any(axis=1)
     z, shear = remove_shear(z, V, F, good)
-    weights = vertex_areas(V, F)
+    weights = vertex_areas(V, F, areas)
     z = _scale_to_balance(z, weights, p)
     with np.errstate(divide="ignore", invalid="ignore"):
         zeta = 1.0 / z
