@@ -122,6 +122,11 @@ def test_embedding_in_worker_processes_gives_the_serial_maps(monkeypatch):
     assert stages == [("embed", 1, 2), ("embed", 2, 2)]
     for (S1, _), (S2, _) in zip(serial, parallel):
         np.testing.assert_array_equal(S1, S2)
+    # without the info (its distortion measures): the same maps alone
+    bare = compatible.embed_all(shapes, ["a", "b"], workers=2, return_info=False)
+    assert all(isinstance(S, np.ndarray) for S in bare)
+    for (S1, _), S2 in zip(serial, bare):
+        np.testing.assert_array_equal(S1, S2)
     # area maps aligned through conformal maps: those first, then the area maps, counted as one stage
     stages.clear()
     embedded, conformal, aligned = compatible.embed_for_alignment(shapes, ["a", "b"], workers=2,

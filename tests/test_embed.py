@@ -24,15 +24,20 @@ def dets(S, F):
 
 def girard_sum(S, F):
     """Sum over faces of (sum of the spherical corner angles - π), Girard's theorem."""
-    total = 0.0
+    return float(girard_excess(S, F).sum())
+
+
+def girard_excess(S, F):
+    """Per face (m,): the sum of its spherical corner angles - π, its area by Girard's theorem."""
+    total = np.zeros(len(F))
     for k in range(3):
         a, b, c = S[F[:, k]], S[F[:, (k + 1) % 3]], S[F[:, (k + 2) % 3]]
         # tangent directions at a towards b and c, from the differences (accurate for tiny faces)
         db, dc = b - a, c - a
         tb = db - np.einsum("ij,ij->i", a, db)[:, None] * a
         tc = dc - np.einsum("ij,ij->i", a, dc)[:, None] * a
-        total += np.arctan2(np.linalg.norm(np.cross(tb, tc), axis=1), np.einsum("ij,ij->i", tb, tc)).sum()
-    return total - np.pi * len(F)
+        total += np.arctan2(np.linalg.norm(np.cross(tb, tc), axis=1), np.einsum("ij,ij->i", tb, tc))
+    return total - np.pi
 
 
 def assert_bijective(S, F, n):
@@ -58,6 +63,33 @@ def test_embed_returns_unit_vectors_in_vertex_order_and_a_report():
     assert info["method"] == "conformal" and info["fallback"] is None and info["folds"] == 0
     assert info["seconds"] > 0
     assert multimorph.embed(V, F, method="tutte").shape == V.shape
+
+
+@pytest.mark.parametrize("method", ["conformal", "area"])
+def test_the_report_measures_what_the_tests_measure(method):
+    # spot: every figure of the report recomputed here, the angles by arccos of normalized dot
+    # products, the sphere areas by Girard's theorem face by face
+    V, F = multimorph.read(MESHES / "genus0" / "spot.obj")
+    S, info = multimorph.embed(V, F, method=method, return_info=True)
+
+    def angles(X):
+        out = []
+        for k in range(3):
+            u, w = X[F[:, (k + 1) % 3]] - X[F[:, k]], X[F[:, (k + 2) % 3]] - X[F[:, k]]
+            cos = np.einsum("ij,ij->i", u, w) / (np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1))
+            out.append(np.arccos(np.clip(cos, -1.0, 1.0)))
+        return np.stack(out, axis=1)
+
+    diff = np.degrees(np.abs(angles(S) - angles(V)))
+    assert info["angle_distortion_mean_deg"] == pytest.approx(diff.mean(), rel=1e-6)
+    assert info["angle_distortion_max_deg"] == pytest.approx(diff.max(), rel=1e-6)
+    sphere = girard_excess(S, F)
+    mesh = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    ratio = np.log((sphere / sphere.sum()) / (mesh / mesh.sum()))
+    assert info["area_distortion"] == pytest.approx(np.abs(ratio).mean(), rel=1e-6)
+    assert info["folds"] == np.count_nonzero(dets(S, F) <= 0) == 0
+    assert info["coverage_error"] == pytest.approx(abs(girard_sum(S, F) - 4 * np.pi) / (4 * np.pi), abs=1e-12)
+    assert info["vertices"] == len(V) and info["faces"] == len(F)
 
 
 def test_default_method_is_in_the_table():

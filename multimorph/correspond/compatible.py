@@ -40,16 +40,19 @@ def unique_names(paths) -> list[str]:
 
 
 def _embed_job(job):
-    V, F, method, name, start = job
-    return embed(V, F, method=method, return_info=True, name=name, start=start)
+    V, F, method, name, start, info = job
+    return embed(V, F, method=method, return_info=info, name=name, start=start)
 
 
-def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, starts=None, counted=(0, None)):
+def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None, starts=None, counted=(0, None),
+              return_info=True):
     """Sphere maps of N meshes by `method`, in parallel worker processes when that pays; starts: N
     maps (or None) the area method starts from (see `embed`). progress(stage, done, total) counts
-    from counted[0] of counted[1] (default N) jobs. Returns N pairs (S_i (n_i, 3), info dict)."""
+    from counted[0] of counted[1] (default N) jobs. Returns N pairs (S_i (n_i, 3), info dict), or
+    with return_info False the N maps alone (the info's distortion measures cost ~0.08 s per map
+    of 50k vertices)."""
     starts = [None] * len(meshes) if starts is None else list(starts)
-    jobs = [(V, F, method, name, s) for (V, F), name, s in zip(meshes, names, starts)]
+    jobs = [(V, F, method, name, s, return_info) for (V, F), name, s in zip(meshes, names, starts)]
     parallel = sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
     first, total = counted[0], counted[1] or len(jobs)
     done = (lambda count: progress("embed", first + count, total)) if progress else None
@@ -65,8 +68,8 @@ def embed_for_alignment(meshes, names, method=DEFAULT_METHOD, align=DEFAULT_MODE
     if not (align in ("auto", "warp") and method == "area"):
         return embed_all(meshes, names, method=method, workers=workers, progress=progress), None, False
     N = len(meshes)
-    conformal = [S for S, _ in embed_all(meshes, names, method="conformal", workers=workers, progress=progress,
-                                         counted=(0, 2 * N))]
+    conformal = embed_all(meshes, names, method="conformal", workers=workers, progress=progress, counted=(0, 2 * N),
+                          return_info=False)
     starts = conformal_starts(meshes, conformal)
     embedded = embed_all(meshes, names, method=method, workers=workers, progress=progress, starts=starts,
                          counted=(N, 2 * N))

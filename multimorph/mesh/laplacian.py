@@ -5,25 +5,15 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .measure import cross, face_areas  # face_areas (m,), re-exported: laplacian.face_areas
+from .measure import corner_products, face_areas  # face_areas (m,), re-exported: laplacian.face_areas
 
 
 def cotangents(V, F, return_areas: bool = False):
     """cot of the angle at each corner, (m, 3); column k is the angle at F[:, k]. With
-    return_areas, also the face areas (m,).
-
-    cot = (u·v)/|u×v| over the corner's two edges u, v, and |u×v| is twice the face's area at
-    every corner: one cross product per face serves all three (as accurate on slivers as one per
-    corner, and half the time). A degenerate face gets large finite values, not inf."""
-    a, b, c = (np.take(V, F[:, k], axis=0) for k in range(3))
-    e0, e1, e2 = c - b, a - c, b - a  # the edge opposite each corner
-    n = cross(e2, e1)
-    two_area = np.sqrt(np.einsum("ij,ij->i", n, n))
-    den = np.maximum(two_area, 1e-300)
-    cot = np.empty(F.shape, dtype=np.float64)
-    cot[:, 0] = -np.einsum("ij,ij->i", e2, e1) / den
-    cot[:, 1] = -np.einsum("ij,ij->i", e0, e2) / den
-    cot[:, 2] = -np.einsum("ij,ij->i", e1, e0) / den
+    return_areas, also the face areas (m,). cot = (u·v)/|u×v| over the corner's two edges
+    (`measure.corner_products`); a degenerate face gets large finite values, not inf."""
+    dots, two_area = corner_products(V, F)
+    cot = dots / np.maximum(two_area, 1e-300)[:, None]
     return (cot, 0.5 * two_area) if return_areas else cot
 
 

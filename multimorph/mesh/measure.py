@@ -31,6 +31,20 @@ def face_cross(V, F) -> np.ndarray:
     return cross(b - a, c - a)
 
 
+def corner_products(V, F) -> tuple[np.ndarray, np.ndarray]:
+    """For every face corner k, the dot product u . v (m, 3) of its two edges (from F[:, k] to the
+    next two corners), and |u x v| (m,), twice the face's area: the same at every corner, so one
+    cross product per face serves all three (as accurate on slivers as one per corner)."""
+    a, b, c = (np.take(V, F[:, k], axis=0) for k in range(3))
+    e0, e1, e2 = c - b, a - c, b - a  # the edge opposite each corner
+    n = cross(e2, e1)
+    dots = np.empty(F.shape, dtype=np.float64)
+    dots[:, 0] = -np.einsum("ij,ij->i", e2, e1)
+    dots[:, 1] = -np.einsum("ij,ij->i", e0, e2)
+    dots[:, 2] = -np.einsum("ij,ij->i", e1, e0)
+    return dots, np.sqrt(np.einsum("ij,ij->i", n, n))
+
+
 def face_normals(V, F) -> np.ndarray:
     """Unit face normals (m, 3); zero rows for zero-area faces."""
     N = face_cross(V, F)

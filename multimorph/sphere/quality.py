@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh.measure import cross, face_areas
+from ..mesh.measure import corner_products, cross, face_areas
 
 
 def corners(X, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -37,9 +37,10 @@ def solid_angles(S, F, det=None) -> np.ndarray:
     return 2.0 * np.arctan2(num, den)
 
 
-def folds(S, F) -> int:
-    """Number of faces that are not positively oriented on the sphere."""
-    return int(np.count_nonzero(orientation(S, F) <= 0.0))
+def folds(S, F, det=None) -> int:
+    """Number of faces that are not positively oriented on the sphere. det (m,), optional:
+    `orientation(S, F)`, if already computed."""
+    return int(np.count_nonzero((orientation(S, F) if det is None else det) <= 0.0))
 
 
 def coverage_error(S, F, det=None) -> float:
@@ -48,29 +49,27 @@ def coverage_error(S, F, det=None) -> float:
     return float(abs(solid_angles(S, F, det).sum() - 4.0 * np.pi) / (4.0 * np.pi))
 
 
-def log_area_ratios(V, F, S) -> np.ndarray:
+def log_area_ratios(V, F, S, det=None) -> np.ndarray:
     """log(sphere area share / mesh area share) per face, (m,); 0 everywhere for an equal-area map.
-    Faces of zero mesh area or zero (or negative) solid angle get ±inf."""
+    Faces of zero mesh area or zero (or negative) solid angle get ±inf. det (m,), optional:
+    `orientation(S, F)`, if already computed."""
     mesh = face_areas(V, F)
-    sphere = solid_angles(S, F)
+    sphere = solid_angles(S, F, det)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.log((sphere / sphere.sum()) / (mesh / mesh.sum()))
 
 
-def area_distortion(V, F, S) -> float:
-    """Mean |log area ratio| over faces, with both areas normalized to their totals."""
-    return float(np.mean(np.abs(log_area_ratios(V, F, S))))
+def area_distortion(V, F, S, det=None) -> float:
+    """Mean |log area ratio| over faces, with both areas normalized to their totals. det (m,),
+    optional: `orientation(S, F)`, if already computed."""
+    return float(np.mean(np.abs(log_area_ratios(V, F, S, det))))
 
 
 def _corner_angles(X, F):
-    """Interior angles (m, 3) of the flat triangles X[F], in radians."""
-    angles = np.empty(F.shape, dtype=np.float64)
-    P = corners(X, F)
-    for k in range(3):
-        u = P[(k + 1) % 3] - P[k]
-        v = P[(k + 2) % 3] - P[k]
-        angles[:, k] = np.arctan2(np.linalg.norm(cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
-    return angles
+    """Interior angles (m, 3) of the flat triangles X[F], in radians: atan2(|u x v|, u . v) over
+    each corner's edges (`mesh.measure.corner_products`)."""
+    dots, two_area = corner_products(X, F)
+    return np.arctan2(two_area[:, None], dots)
 
 
 def angle_distortion(V, F, S) -> tuple[float, float]:
@@ -83,12 +82,13 @@ def angle_distortion(V, F, S) -> tuple[float, float]:
 def report(V, F, S) -> dict:
     """All measures of a sphere map as a JSON-ready dict."""
     mean_angle, max_angle = angle_distortion(V, F, S)
+    det = orientation(S, F)
     return {
         "vertices": int(len(V)),
         "faces": int(len(F)),
-        "folds": folds(S, F),
-        "coverage_error": coverage_error(S, F),
+        "folds": folds(S, F, det),
+        "coverage_error": coverage_error(S, F, det),
         "angle_distortion_mean_deg": mean_angle,
         "angle_distortion_max_deg": max_angle,
-        "area_distortion": area_distortion(V, F, S),
+        "area_distortion": area_distortion(V, F, S, det),
     }
