@@ -190,16 +190,18 @@ def test_remesh_rejects_bad_maps(shapes):
         remesh(meshes[:1], maps[:1], grid="ico:1", max_error=0)
 
 
-@pytest.mark.parametrize("stage", ["remesh", "merge"])
-def test_a_valid_map_with_triangles_below_the_float_spacing_is_taken(stage):
+@pytest.mark.parametrize("stage,resolution", [("remesh", 40), ("remesh", 80), ("merge", 40), ("merge", 80)])
+def test_a_valid_map_with_triangles_below_the_float_spacing_is_taken(stage, resolution):
     """The conformal map of the sample glass squeezes the end of its stem into triangles whose
     plain determinant a . (b x c) is rounding noise: `embed` finds no fold (by the determinant
     that is accurate on tiny triangles), so the correspondence stages must take the map (they
-    refused it as folded before) and give a fold-free result."""
+    refused it as folded before) and give a fold-free result. (At resolution 64 a round-off
+    change of the conformal map decides whether re-embedding a quarter of the vertices makes it
+    usable, or whether it is refused with the advice to use the area map.)"""
     import multimorph
     from multimorph.correspond.merge import merge
 
-    V, F = make("glass", 64)
+    V, F = make("glass", resolution)
     S, info = multimorph.embed(V, F, method="conformal", return_info=True)
     assert info["folds"] == 0 and info["fallback"] is None
     with pytest.raises(MeshTopologyError, match="folded or degenerate"):

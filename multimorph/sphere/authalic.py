@@ -470,20 +470,36 @@ def _chart_safe_step(S, C, F, faces, rows, sa):
     return X, limit, sa
 
 
-def _relax(S, F, target, color, active, backtracks=6):
-    """One Gauss-Seidel sweep over the active vertices, colour by colour: each moves by a Newton
-    step on sum t (σ + 1/σ) over its faces, its neighbours fixed, kept where det stays positive
-    and the energy does not grow. Returns the new S."""
-    Fc = np.concatenate([F, np.roll(F, -1, axis=1), np.roll(F, -2, axis=1)])  # each face from each corner
+def _moving_solid_angles(x, b, c, b_plus_c, b_dot_c):
+    """det[x, b, c] (k,) and the signed solid angles (k,) of the spherical triangles x, b, c (each
+    (k, 3)) whose corner x moves and b, c stay: as `quality.solid_angles` with x as first corner
+    (det in the edge form, positive on every face of a fold-free map), b + c and b . c given."""
+    det = np.einsum("ij,ij->i", x, cross(b - x, c - x))
+    return det, 2.0 * np.arctan2(det, 1.0 + np.einsum("ij,ij->i", x, b_plus_c) + b_dot_c)
+
+
+def _sweep_order(F, color):
+    """The visiting order of `_relax`, made once per mesh: every face from each of its corners,
+    (3m, 3) rolled so that the corner comes first, sorted by the corner's colour and then by the
+    corner (each vertex's faces are one run, summed by bincount), with each row's face (3m,) and
+    colour (3m,). The rows of some active corners, kept in this order, are in the same order."""
+    Fc = np.concatenate([F, np.roll(F, -1, axis=1), np.roll(F, -2, axis=1)])
     fid = np.tile(np.arange(len(F)), 3)
+    order = np.lexsort((Fc[:, 0], color[Fc[:, 0]]))
+    return Fc[order], fid[order], color[Fc[order, 0]]
+
+
+def _relax(S, F, target, sweep, active, backtracks=6):
+    """One Gauss-Seidel sweep over the active vertices, colour by colour (sweep: `_sweep_order`):
+    each moves by a Newton step on sum t (σ + 1/σ) over its faces, its neighbours fixed, kept
+    where det stays positive and the energy does not grow. Returns the new S."""
+    Fc, fid, colour = sweep
     keep = active[Fc[:, 0]]
     Fc, fid = Fc[keep], fid[keep]
-    # by colour, then by moving vertex: each vertex's faces are one run, summed by bincount
-    order = np.lexsort((Fc[:, 0], color[Fc[:, 0]]))
-    Fc, fid = Fc[order], fid[order]
-    bounds = np.searchsorted(color[Fc[:, 0]], np.arange(color.max() + 2))
+    colours = int(colour[-1]) + 1 if len(colour) else 0  # sorted: the last is the largest
+    bounds = np.searchsorted(colour[keep], np.arange(colours + 1))
     S = S.copy()
-    for c in range(color.max() + 1):
+    for c in range(colours):
         lo, hi = bounds[c], bounds[c + 1]
         if lo == hi:
             continue
@@ -494,12 +510,12 @@ def _relax(S, F, target, color, active, backtracks=6):
         inv = np.repeat(np.arange(k), np.diff(np.append(start, len(fc))))
         b, cc = S[fc[:, 1]], S[fc[:, 2]]
         nrm = cross(b, cc)  # det(x, b, c) = x . (b x c): linear in x
+        fixed = (b + cc, np.einsum("ij,ij->i", b, cc))
         x = S[verts]
         xi = x[inv]
-        # det in the edge form (quality.orientation): positive on every face of a fold-free map
-        d0 = np.einsum("ij,ij->i", xi, cross(b - xi, cc - xi))
         tt = target[ff]
-        sig = solid_angles(S, F[ff]) / tt
+        d0, sa = _moving_solid_angles(xi, b, cc, *fixed)
+        sig = sa / tt
         e1, e2 = _frames(x)
         # σ of each face moves with det to first order: σ(δ) ≈ σ + g . δ in the tangent frame
         scale = sig / d0
@@ -532,11 +548,12 @@ def _relax(S, F, target, color, active, backtracks=6):
                 break
             tv = np.flatnonzero(todo)
             e = np.flatnonzero(todo[inv])
+            if len(tv) == k:  # everyone (the first try, mostly): views, not copies
+                tv = e = slice(None)
             S[verts[tv]] = _normalize(x[tv] + alpha[tv, None] * step[tv])
-            # det in the form quality.orientation uses, so that what is kept here passes its check
-            cx = S[fc[e, 0]]
-            ok = np.einsum("ij,ij->i", cx, cross(b[e] - cx, cc[e] - cx)) > 0.0
-            sn = solid_angles(S, F[ff[e]]) / tt[e]
+            det, sa = _moving_solid_angles(S[fc[e, 0]], b[e], cc[e], fixed[0][e], fixed[1][e])
+            ok = det > 0.0
+            sn = sa / tt[e]
             e_new = np.bincount(inv[e], np.where(ok, tt[e] * (sn + 1.0 / np.where(ok, sn, 1.0)), np.inf), k)
             good = todo & (e_new <= energy)
             new[good] = S[verts[good]]
@@ -711,7 +728,7 @@ def _starts(V, F, H, twin, target, order, name, failures):
         yield (S if blend == 0.0 else _balanced(S, F, target, axis, name)), axis
 
 
-def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
+def _even_out(S, F, target, axis, order, sweep, tol, max_iter, advance):
     """The stretch steps and the final sweeps from the fold-free map S (n, 3), charts first centred
     on +-axis; advance(d) is told the distortion as it falls. Returns (S, its distortion)."""
     n = len(S)
@@ -750,7 +767,7 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
             if rough.any():
                 active = np.zeros(n, dtype=bool)
                 active[F[rough]] = True
-                S = _relax(S, F, target, color, active)
+                S = _relax(S, F, target, sweep, active)
                 sa = solid_angles(S, F)
                 ratio = np.abs(np.log(sa / target))
             d = float(np.mean(ratio))
@@ -760,7 +777,7 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
             # the stretch steps stall where slivers block them; relaxing every vertex clears
             # them (and the checkerboard), after which the steps pay again
             for _ in range(UNBLOCK_SWEEPS):
-                S = _relax(S, F, target, color, np.ones(n, dtype=bool))
+                S = _relax(S, F, target, sweep, np.ones(n, dtype=bool))
             d = _distortion(S, F, target)
         # far from the goal a slow gain still pays (lion-08 from its conformal start: 1-3 % an
         # iteration); near it, three such iterations in a row end the steps
@@ -775,7 +792,7 @@ def _even_out(S, F, target, axis, order, color, tol, max_iter, advance):
     damping = NEWTON_DAMPING
     newtons = 0
     while d > tol and sweeps > 0:
-        S = _relax(S, F, target, color, everyone)
+        S = _relax(S, F, target, sweep, everyone)
         sweeps -= 1
         d_new = _distortion(S, F, target)
         if d_new <= 0.99 * d:
@@ -857,7 +874,7 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         starts = itertools.chain(given, starts) if fallback else given
     report = (lambda f: None) if progress is None else progress
     report(0.0)
-    color = foldfree.coloring(F, n)
+    sweep = _sweep_order(F, foldfree.coloring(F, n))
     best, shown, runs = None, [0.0], 0
 
     def advance(d, d0):
@@ -873,7 +890,7 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
         for first in (axis, np.array([0.0, 0.0, 1.0])):
             d0 = _distortion(S, F, target) if best is None else best[1]
             with np.errstate(divide="ignore", invalid="ignore"):  # a failing run is caught below
-                S, d = _even_out(S, F, target, first, order, color, tol, max_iter, lambda d: advance(d, d0))
+                S, d = _even_out(S, F, target, first, order, sweep, tol, max_iter, lambda d: advance(d, d0))
             runs += 1
             if not (np.isfinite(d) and _bijective(S, F)):
                 # a start too uneven for the steps' arithmetic (faces whose solid angle rounds to
