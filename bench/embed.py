@@ -37,6 +37,7 @@ import numpy as np
 import multimorph
 from multimorph import samples
 from multimorph.correspond.grids import normalize
+from multimorph.mesh.measure import corner_angles
 from multimorph.sphere import quality
 from multimorph.sphere.embed import METHODS
 
@@ -132,10 +133,10 @@ def angle_floor(V, F, S, max_nfev=60):
     from scipy.optimize import least_squares
 
     n, m = len(V), len(F)
-    goal = quality._corner_angles(V, F).ravel()
+    goal = corner_angles(V, F).ravel()
 
     def residual(x):
-        return quality._corner_angles(normalize(x.reshape(n, 3)), F).ravel() - goal
+        return corner_angles(normalize(x.reshape(n, 3)), F).ravel() - goal
 
     # residual 3 f + k (corner k of face f) reads the 3 coordinates of the face's 3 vertices
     cols = (3 * np.repeat(F, 3, axis=0)[:, :, None] + np.arange(3)).reshape(3 * m, 9)

@@ -15,6 +15,7 @@ from multimorph.correspond.grids import check_sphere_mesh, icosphere
 from multimorph.correspond.remesh import remesh
 from multimorph.errors import MultimorphError
 from multimorph.mesh.io import read
+from multimorph.mesh.laplacian import vertex_areas
 from multimorph.sphere.embed import embed
 
 SPOT = MESHES / "genus0" / "spot.obj"
@@ -448,7 +449,7 @@ def test_a_shape_without_a_field_among_shapes_with_one_is_aligned_by_position(sp
     params = align.field_params([(V, F), (V, F)], [S, A @ Q.T])
     assert params is not None
     X, Y = align.mobius(S, params[0]), align.mobius(A @ Q.T, params[1])
-    w = align._vertex_areas(V, F)
+    w = vertex_areas(V, F)
     best = A @ Q.T @ align.kabsch(A @ Q.T, X, w).T
     assert np.average(_angles(X, A @ Q.T), weights=w) > 0.5
     assert np.average(_angles(X, Y), weights=w) < 1.5 * np.average(_angles(X, best), weights=w) + 0.02

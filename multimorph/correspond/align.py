@@ -50,7 +50,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from ..mesh.laplacian import adjacency
+from ..mesh.laplacian import adjacency, vertex_areas
 from ..errors import MultimorphError
 from ..mesh.measure import cross
 from ..sphere.quality import orientation  # det[a, b, c], accurate on tiny triangles; re-exported
@@ -639,17 +639,11 @@ def repair_map(S, F, name="map", pinned=None) -> np.ndarray:
 # ---------------------------------------------------------------- aligning maps
 
 
-def _vertex_areas(V, F):
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area = 0.5 * np.linalg.norm(cross(b - a, c - a), axis=1)
-    return np.bincount(F.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(V))
-
-
 def direction_rotation(V, F, S) -> np.ndarray:
     """The rotation R (3, 3) that best fits the map S (n, 3) to the directions of V (n, 3) about its
     area centroid: Kabsch of S onto normalize(V - c), weighted by vertex area."""
     _, c, _ = surface_moments(V, F)
-    return kabsch(S, normalize(V - c), _vertex_areas(V, F))
+    return kabsch(S, normalize(V - c), vertex_areas(V, F))
 
 
 class _Sampler:
@@ -827,10 +821,10 @@ def area_field(V, F, S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     conformal maps squeeze) tells which rotation. Area-preserving maps make it flat."""
     from ..sphere.mobius import center
 
-    w = _vertex_areas(V, F)
+    w = vertex_areas(V, F)
     Sc, _ = center(S, w)
     Sc = stable_normalize(Sc)
-    sphere = _vertex_areas(Sc, F)
+    sphere = vertex_areas(Sc, F)
     f = np.log(np.maximum(w / w.sum(), 1e-300) / np.maximum(sphere / sphere.sum(), 1e-300))
     f = np.clip(f, *FIELD_CLIP)
     # smoothed over a few rings: fields are read at the nearest vertex, and a vertex's own ratio

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import MultimorphError
 from ..mesh.distance import directed_distances, summarize_distances
-from ..mesh.measure import cross
+from ..mesh.measure import corner_products, cross
 from . import overlay as ov
 from .grids import check_shapes, normalize
 from .morphset import MorphSet
@@ -193,13 +193,10 @@ def predicted_vertices(counts, lengths) -> tuple[float, float]:
 def _face_measures(V, F):
     """Smallest angle (degrees) and number of zero-area faces (see ZERO_AREA) of V (n, 3), F (m, 3)."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area = 0.5 * np.linalg.norm(cross(b - a, c - a), axis=1)
     longest = np.max([((b - a) ** 2).sum(axis=1), ((c - b) ** 2).sum(axis=1), ((a - c) ** 2).sum(axis=1)], axis=0)
-    angles = []
-    for p, q, r in ((a, b, c), (b, c, a), (c, a, b)):
-        u, v = q - p, r - p
-        angles.append(np.degrees(np.arctan2(np.linalg.norm(cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))))
-    return float(np.min(angles)), int(np.count_nonzero(area <= ZERO_AREA * longest))
+    dots, two_area = corner_products(V, F)
+    angles = np.degrees(np.arctan2(two_area[:, None], dots))
+    return float(np.min(angles)), int(np.count_nonzero(0.5 * two_area <= ZERO_AREA * longest))
 
 
 def merge(

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import MultimorphError
 from ..mesh.distance import directed_distances, summarize_distances, vertex_max_and_samples
-from ..mesh.measure import cross
+from ..mesh.measure import face_areas
 from .grids import DEFAULT_GRID, check_shapes, normalize, parse_grid, unique_edges
 from .locate import CANDIDATES, build_index, locate
 from .morphset import MorphSet
@@ -168,9 +168,7 @@ def _face_errors(GS, GF, P, shape, index_map, index_grid, diag, E, FE):
 
 def _zero_area_faces(P, GF, diag) -> int:
     """How many faces of the remesh P (k, 3), GF (m, 3) have at most ZERO_AREA * diag**2 area."""
-    a, b, c = P[GF[:, 0]], P[GF[:, 1]], P[GF[:, 2]]
-    area = 0.5 * np.linalg.norm(cross(b - a, c - a), axis=1)
-    return int(np.count_nonzero(area <= ZERO_AREA * diag**2))
+    return int(np.count_nonzero(face_areas(P, GF) <= ZERO_AREA * diag**2))
 
 
 def _limit_marks(GS, GF, order, budget, E, FE, length):

@@ -45,6 +45,14 @@ def corner_products(V, F) -> tuple[np.ndarray, np.ndarray]:
     return dots, np.sqrt(np.einsum("ij,ij->i", n, n))
 
 
+def corner_angles(V, F) -> np.ndarray:
+    """Interior angle (m, 3) at each corner, radians; column k is the angle at F[:, k]:
+    atan2(|u x v|, u . v) (`corner_products`), accurate for every angle, unlike acos of a
+    normalized dot."""
+    dots, two_area = corner_products(V, F)
+    return np.arctan2(two_area[:, None], dots)
+
+
 def face_normals(V, F) -> np.ndarray:
     """Unit face normals (m, 3); zero rows for zero-area faces."""
     N = face_cross(V, F)

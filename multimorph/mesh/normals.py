@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MultimorphError
-from .measure import cross, face_cross, face_normals
+from .measure import corner_angles, face_cross, face_normals
 
 __all__ = ["WEIGHTINGS", "CreaseNormals", "corner_normals", "face_normals", "indexed_normals", "split_vertices"]
 
@@ -30,17 +30,6 @@ WEIGHTINGS = ("angle", "area", "uniform")
 # at most this many (corner, corner) pairs are formed at once (vertices of one valence d are
 # handled together, d² pairs each)
 _PAIRS_PER_CHUNK = 1 << 22
-
-
-def _corner_angles(V, F) -> np.ndarray:
-    """Interior angle (m, 3) at each corner; column k is the angle at F[:, k]."""
-    A = np.empty(F.shape)
-    for k in range(3):
-        u = V[F[:, (k + 1) % 3]] - V[F[:, k]]
-        v = V[F[:, (k + 2) % 3]] - V[F[:, k]]
-        # atan2(|u x v|, u·v) is accurate for every angle, unlike acos of a normalized dot
-        A[:, k] = np.arctan2(np.linalg.norm(cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
-    return A
 
 
 def corner_normals(V, F, crease=30.0, weighting="angle") -> np.ndarray:
@@ -65,7 +54,7 @@ def corner_normals(V, F, crease=30.0, weighting="angle") -> np.ndarray:
     flat = length > 0
     Nf = np.divide(cross, length[:, None], out=np.zeros_like(cross), where=flat[:, None])
     if weighting == "angle":
-        W = _corner_angles(V, F)
+        W = corner_angles(V, F)
     elif weighting == "area":
         W = np.repeat(0.5 * length[:, None], 3, axis=1)
     else:

@@ -32,7 +32,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from ..mesh.laplacian import adjacency, cotangents, face_areas, vertex_areas
-from ..mesh.measure import cross
+from ..mesh.measure import corner_angles, cross
 from . import mobius, quality
 from .tutte import (centre_if_safe, edge_lengths_graph, harmonic_disk, laplacian_from_weights, one_ring, planar_folds,
                     puncture_vertex, spd_solver)
@@ -380,7 +380,7 @@ def fix_slivers(S, F, max_faces: int = 64) -> tuple[np.ndarray, int]:
         tri = F[f]
         if quality.orientation(S, tri[None])[0] > 0:
             continue
-        ang = quality._corner_angles(S, tri[None])[0]
+        ang = corner_angles(S, tri[None])[0]
         for k in np.argsort(-ang):  # the corner at the obtuse angle first
             x, y, z = tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]
             n = cross(S[y], S[z])

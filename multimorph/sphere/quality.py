@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh.measure import corner_products, cross, face_areas
+from ..mesh.measure import corner_angles, cross, face_areas
 
 
 def corners(X, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -65,17 +65,10 @@ def area_distortion(V, F, S, det=None) -> float:
     return float(np.mean(np.abs(log_area_ratios(V, F, S, det))))
 
 
-def _corner_angles(X, F):
-    """Interior angles (m, 3) of the flat triangles X[F], in radians: atan2(|u x v|, u . v) over
-    each corner's edges (`mesh.measure.corner_products`)."""
-    dots, two_area = corner_products(X, F)
-    return np.arctan2(two_area[:, None], dots)
-
-
 def angle_distortion(V, F, S) -> tuple[float, float]:
     """Mean and maximum |angle on the sphere mesh − angle on the mesh| over all face corners, in
     degrees. The sphere mesh is the flat triangulation of the points S (as in Choi et al. 2015)."""
-    diff = np.degrees(np.abs(_corner_angles(S, F) - _corner_angles(V, F)))
+    diff = np.degrees(np.abs(corner_angles(S, F) - corner_angles(V, F)))
     return float(diff.mean()), float(diff.max())
 
 
