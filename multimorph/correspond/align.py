@@ -389,7 +389,7 @@ def fit_mobius(A, B, w=None, start=None, max_boost=MAX_BOOST) -> np.ndarray:
     return params(x0 + step)
 
 
-def _both_dets(S, F) -> tuple[np.ndarray, np.ndarray]:
+def orientation_pair(S, F) -> tuple[np.ndarray, np.ndarray]:
     """`orientation` (m,) and the plain a . (b x c) (m,) (`grids.plain_orientation`), bit for bit,
     from one gather of the corners: the checks of every moved map need both."""
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
@@ -462,7 +462,7 @@ def stable_normalize(X) -> np.ndarray:
 def is_fold_free(S, F) -> bool:
     """Whether every face of the map S (n, 3), F (m, 3) is positively oriented, by `orientation`
     and by the plain a . (b x c) that later stages check, also after S is normalized once more."""
-    stable, plain = _both_dets(S, F)
+    stable, plain = orientation_pair(S, F)
     return not ((stable <= 0).any() or (plain <= 0).any() or (plain_orientation(normalize(S), F) <= 0).any())
 
 
@@ -488,7 +488,7 @@ def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.n
 
     S = np.asarray(S, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
-    stable, plain = _both_dets(S, F)
+    stable, plain = orientation_pair(S, F)
     small = (stable < min_det) | (plain <= 0.0)
     if not small.any():
         return S
@@ -522,7 +522,7 @@ def condition_map(S, F, pinned=None, min_det=MIN_DET, max_fraction=0.25) -> np.n
         if len(free):
             K = (sp.diags(deg[free]) - A[free][:, free]).tocsc()
             T[free] = stable_normalize(sla.splu(K).solve(np.ascontiguousarray(A[free][:, fixed] @ S[fixed])))
-        stable, plain = _both_dets(T, F)
+        stable, plain = orientation_pair(T, F)
         d, fold_free = float(stable.min()), not (plain <= 0.0).any()
         fits[r] = (T, d, fold_free)
         return d >= min_det and fold_free
@@ -605,7 +605,7 @@ def _boost_gradually(S, F, c, steps=BOOST_STEPS):
 def precision_hint(S, F) -> str:
     """'' if no face of the map S (n, 3), F (m, 3) is below the float spacing (`orientation` under
     MIN_DET, or the plain a . (b x c) not positive), else what to do about it, to end an error."""
-    stable, plain = _both_dets(S, F)
+    stable, plain = orientation_pair(S, F)
     k = int(np.count_nonzero((stable < MIN_DET) | (plain <= 0.0)))
     if k == 0:
         return ""
@@ -1093,8 +1093,10 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=F
     except MultimorphError:
         return (None, None) if return_fields else None
     index = build_index(C0, F0)
-    rotations = [np.eye(3)]
-    for k in range(1, len(meshes)):
+    ref = _FieldReader(F0, maps[0], fields[0])
+
+    def polished(j):
+        k = j + 1
         Fk = meshes[k][1]
         pick = np.linspace(0, len(Fk.ravel()) - 1, min(Fk.size, ASSIST_POINTS)).astype(np.int64)
         v = np.unique(Fk.ravel()[pick])
@@ -1107,12 +1109,7 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=F
             R = kabsch(A[use], B[use])
             res = np.linalg.norm(A @ R.T - B, axis=1)
             use = res <= TRIM * np.median(res) + 1e-300
-        rotations.append(R)
-    ref = _FieldReader(F0, maps[0], fields[0])
-
-    def polished(j):
-        k = j + 1
-        return _rotvec(_polish_rotation(rotations[k], ref, maps[k], fields[k]))
+        return _rotvec(_polish_rotation(R, ref, maps[k], fields[k]))
 
     out = [np.zeros(6)] + parallel_map(polished, len(meshes) - 1, big)
     return (out, fields) if return_fields else out

@@ -74,8 +74,7 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     stem), whose plain determinant a . (b x c), which point location relies on, is rounding
     noise."""
     from ..mesh.io import validate
-    from ..sphere.quality import orientation
-    from .align import condition_map, precision_hint, stable_normalize  # align builds on this module
+    from .align import MIN_DET, orientation_pair, condition_map, precision_hint, stable_normalize  # align builds on this module
     from .parallel import parallel_map
 
     if len(maps) != len(meshes):
@@ -99,13 +98,18 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     def prepared(i):
         _, F, S = out[i]
         S = stable_normalize(S)
-        if not (orientation(S, F) > 0).all():  # folds are the caller's to fix
+        # the determinants once: a map from `align_for_remesh` needs no conditioning, and the
+        # sphere check reuses the plain ones
+        stable, plain = orientation_pair(S, F)
+        if not (stable > 0).all():  # folds are the caller's to fix
             check_sphere_mesh(S, F, f"{names[i]} (sphere map)")
-        S = condition_map(S, F)
-        if not (plain_orientation(S, F) > 0).all():  # not folded: faces below the float spacing
-            raise MeshTopologyError(f"{names[i]} (sphere map): the map has no folds, but faces too small to "
-                                    f"locate points in{precision_hint(S, F)}")
-        check_sphere_mesh(S, F, f"{names[i]} (sphere map)")
+        if (stable < MIN_DET).any() or (plain <= 0.0).any():
+            S = condition_map(S, F)
+            plain = plain_orientation(S, F)
+            if not (plain > 0).all():  # not folded: faces below the float spacing
+                raise MeshTopologyError(f"{names[i]} (sphere map): the map has no folds, but faces too small to "
+                                        f"locate points in{precision_hint(S, F)}")
+        check_sphere_mesh(S, F, f"{names[i]} (sphere map)", det=plain)
         return S
 
     parallel = parallel_vertices is not None and sum(len(V) for V, _, _ in out) >= parallel_vertices
@@ -199,11 +203,12 @@ def uv_sphere(meridians: int, parallels: int) -> tuple[np.ndarray, np.ndarray]:
     return S, np.concatenate(parts).astype(np.int64)
 
 
-def check_sphere_mesh(S, F, name="grid") -> None:
+def check_sphere_mesh(S, F, name="grid", det=None) -> None:
     """Raise MeshTopologyError unless unit vectors S (k, 3) with faces F (m, 3) triangulate the
     sphere exactly once: closed and consistently oriented (every edge used once in each direction),
     Euler characteristic 2, every vertex used, every spherical triangle positively oriented (no folds,
-    no zero-area faces) and total solid angle 4 pi."""
+    no zero-area faces) and total solid angle 4 pi. det (m,), optional: `plain_orientation(S, F)`
+    if the caller has it."""
     S = np.asarray(S, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     if len(F) < 4:
@@ -230,7 +235,7 @@ def check_sphere_mesh(S, F, name="grid") -> None:
     if euler != 2:
         raise MeshTopologyError(f"{name}: the mesh has Euler characteristic {euler}, not 2 (a sphere)")
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
-    det = plain_orientation(S, F)
+    det = plain_orientation(S, F) if det is None else det
     den = 1.0 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
     total = 2.0 * np.arctan2(det, den).sum()
     if (det <= 0).all() and abs(total + 4 * np.pi) < 1e-6 * 4 * np.pi:
