@@ -8,9 +8,9 @@ grid with the same vertex count. The time table takes 8 sample meshes of ~50k ve
 make_compatible to ico:6. Goals (issue 4): location <= 0.2 s per mesh for 40,962 grid points;
 Hausdorff <= 0.5 % of the diagonal at 10,242 vertices on smooth meshes, <= 1 % on hammer and
 aspect-10 shapes, <= 0.25 % / 0.5 % at 40,962; 8 x 50k vertices to ico:6 in <= 20 s with
-embedding, <= 3 s without.
+embedding, <= 3 s without (medians of --runs runs, default 3).
 
-    nice .venv/bin/python bench/remesh.py [--quick] [--only location|synthetic|accuracy|time]
+    nice .venv/bin/python bench/remesh.py [--quick] [--only location|synthetic|accuracy|time] [--runs K]
 """
 
 from __future__ import annotations
@@ -146,16 +146,25 @@ TIME_SHAPES = ("capsule", "pin", "glass", "hose", "cylinder", "prism", "cube", "
 TIME_VERTICES = 50_000
 GOAL_WITH_EMBED = 20.0
 GOAL_WITHOUT = 3.0
+TIME_RUNS = 3
 
 
-def bench_time(quick=False):
+def _spread(values) -> str:
+    """'median s (min-max, N runs)' of a list of seconds."""
+    return (f"{np.median(values):6.2f} s" if len(values) == 1 else
+            f"{np.median(values):6.2f} s ({min(values):.2f}-{max(values):.2f}, median of {len(values)})")
+
+
+def bench_time(quick=False, runs=TIME_RUNS):
     """8 meshes of ~50k vertices to ico:6 through make_compatible (embedding, area and conformal
     maps, in worker processes on both cores, alignment, remesh with distances), and the same
-    without the embedding."""
+    without the embedding; medians of `runs` runs, since this machine's speed drifts by a quarter
+    within minutes."""
     import os
 
     from multimorph.correspond.align import align_for_remesh
-    from multimorph.correspond.compatible import make_compatible
+    from multimorph.correspond.compatible import embed_for_alignment, make_compatible
+    from multimorph.correspond.remesh import resample
     from multimorph.samples import make
 
     count = 3 if quick else len(TIME_SHAPES)
@@ -165,41 +174,43 @@ def bench_time(quick=False):
         meshes.append(make(name, int(round(128 * (TIME_VERTICES / n128) ** 0.5))))
     names = list(TIME_SHAPES[:count])
     print(f"\ntime: {count} sample meshes of {min(len(V) for V, _ in meshes)}-{max(len(V) for V, _ in meshes)} "
-          f"vertices to ico:6, {os.cpu_count()} cores, one run")
-    t = time.perf_counter()
-    ms, report = make_compatible(meshes, names, grid="ico:6")
-    total = time.perf_counter() - t
-    sec = report["seconds_per_stage"]
-    maps = [None] * count
-    print(f"  with embedding: {total:6.2f} s (embed {sec['embed']:.2f}, align {sec['align']:.2f}, remesh "
-          f"{sec['remesh']:.2f}); goal <= {GOAL_WITH_EMBED:.0f} s for 8: "
-          f"{'meets' if total <= GOAL_WITH_EMBED and count == 8 else 'misses' if count == 8 else 'partial run'}")
-    from multimorph.correspond.compatible import embed_for_alignment
-    from multimorph.correspond.grids import icosphere
-    from multimorph.correspond.locate import build_index
-    from multimorph.correspond.remesh import resample
+          f"vertices to ico:6, {os.cpu_count()} cores, {runs} runs")
+    totals, stages = [], {"embed": [], "align": [], "remesh": []}
+    for _ in range(runs):
+        t = time.perf_counter()
+        _, report = make_compatible(meshes, names, grid="ico:6")
+        totals.append(time.perf_counter() - t)
+        for stage, sec in stages.items():
+            sec.append(report["seconds_per_stage"][stage])
+    total = float(np.median(totals))
+    print(f"  with embedding: {_spread(totals)} (embed {np.median(stages['embed']):.2f}, align "
+          f"{np.median(stages['align']):.2f}, remesh {np.median(stages['remesh']):.2f}); goal <= {GOAL_WITH_EMBED:.0f} s "
+          f"for 8: {'meets' if total <= GOAL_WITH_EMBED and count == 8 else 'misses' if count == 8 else 'partial run'}")
 
     # what the embedding stage hands on: area maps, started from the conformal maps aligned by
     # their fields (that search is part of the embedding, as the area maps' starts)
     done, conformal, conformal_aligned = embed_for_alignment(meshes, names)
     maps = [S for S, _ in done]
-    t = time.perf_counter()
-    aligned = align_for_remesh(meshes, maps, conformal=conformal, conformal_aligned=conformal_aligned)
-    t_align = time.perf_counter() - t
     G = icosphere(6)[0]
-    t = time.perf_counter()
-    for (V, F), S in zip(meshes, aligned):
-        resample(V, F, S, G, index=build_index(S, F))
-    t_locate = time.perf_counter() - t
-    t = time.perf_counter()
-    remesh(meshes, aligned, grid="ico:6")
-    t_remesh = time.perf_counter() - t
-    without = t_align + t_remesh
-    print(f"  without embedding: {without:6.2f} s (align {t_align:.2f} given the aligned conformal maps, remesh "
-          f"{t_remesh:.2f}, in worker processes, with the report's distances; locating and placing all grid points "
-          f"alone, one mesh after another: {t_locate:.2f}); goal <= {GOAL_WITHOUT:.0f} s for 8: "
-          f"{'meets' if without <= GOAL_WITHOUT and count == 8 else 'misses' if count == 8 else 'partial run'}")
-    print(f"  point location: {t_locate / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
+    t_align, t_remesh, t_locate = [], [], []
+    for _ in range(runs):
+        t = time.perf_counter()
+        aligned = align_for_remesh(meshes, maps, conformal=conformal, conformal_aligned=conformal_aligned)
+        t_align.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        remesh(meshes, aligned, grid="ico:6")
+        t_remesh.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        for (V, F), S in zip(meshes, aligned):
+            resample(V, F, S, G, index=build_index(S, F))
+        t_locate.append(time.perf_counter() - t)
+    without = [a + r for a, r in zip(t_align, t_remesh)]
+    median = float(np.median(without))
+    print(f"  without embedding: {_spread(without)} (align {np.median(t_align):.2f} given the aligned conformal maps, "
+          f"remesh {np.median(t_remesh):.2f}, in worker processes, with the report's distances; locating and placing "
+          f"all grid points alone, one mesh after another: {np.median(t_locate):.2f}); goal <= {GOAL_WITHOUT:.0f} s "
+          f"for 8: {'meets' if median <= GOAL_WITHOUT and count == 8 else 'misses' if count == 8 else 'partial run'}")
+    print(f"  point location: {np.median(t_locate) / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
 
 
 if __name__ == "__main__":
@@ -208,6 +219,7 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer shapes, no ico:6 accuracy, 3 meshes timed")
     ap.add_argument("--only", choices=("location", "synthetic", "accuracy", "time"), help="run one table")
+    ap.add_argument("--runs", type=int, default=TIME_RUNS, help=f"runs of the time table (median; default {TIME_RUNS})")
     args = ap.parse_args()
     if args.only in (None, "location"):
         bench_location()
@@ -216,4 +228,4 @@ if __name__ == "__main__":
     if args.only in (None, "accuracy"):
         bench_real_meshes(args.quick)
     if args.only in (None, "time"):
-        bench_time(args.quick)
+        bench_time(args.quick, max(1, args.runs))
