@@ -284,3 +284,49 @@ def test_points_over_a_flat_mesh_find_their_triangle():
     d = point_mesh_distance(points, V, F)
     assert np.allclose(d, brute_force(points, V, F), rtol=1e-10, atol=1e-15)
     assert np.allclose(d, np.abs(height), rtol=1e-9, atol=1e-15)
+
+
+def _random_triangles(rng, m):
+    """m triangles (3 arrays (m, 3)): well shaped, needles (one side 1e-3 of the others), slivers
+    (a corner near the middle of the opposite side), segments (collinear corners) and points."""
+    a, b, c = rng.normal(size=(3, m, 3))
+    kind = rng.integers(0, 5, m)
+    t = rng.random((m, 1))
+    b[kind == 1] = a[kind == 1] + 1e-3 * (b - a)[kind == 1]
+    c[kind == 2] = (a + t * (b - a) + 1e-4 * (c - a))[kind == 2]
+    c[kind == 3] = (a + 2.0 * t * (b - a))[kind == 3]
+    b[kind == 4], c[kind == 4] = a[kind == 4], a[kind == 4]
+    return a, b, c
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.01, 2.0))
+def test_the_cells_cover_every_triangle_within_their_radius(seed, r):
+    """Every point of a triangle lies within rho of one of its pieces, rho <= r, on well-shaped,
+    needle, sliver, segment and point triangles: the lower bounds |p - c| - rho that prune the
+    search rest on it."""
+    rng = np.random.default_rng(seed)
+    a, b, c = _random_triangles(rng, 60)
+    owner, centre, rho = distance._cell_cover(a, b, c, r)
+    assert (rho <= r * (1 + 1e-12)).all() and set(owner) == set(range(60))
+    # points of each triangle, its corners and edge midpoints among them
+    u, v = rng.random((2, 60, 200))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    u[:, :6], v[:, :6] = [0, 1, 0, 0.5, 0.5, 0], [0, 0, 1, 0, 0.5, 0.5]
+    X = a[:, None] + u[..., None] * (b - a)[:, None] + v[..., None] * (c - a)[:, None]
+    for k in range(60):
+        mine = owner == k
+        gap = np.linalg.norm(X[k][:, None] - centre[mine][None], axis=2) - rho[mine][None]
+        assert gap.min(axis=1).max() <= 1e-12 * (1 + np.abs(X[k]).max())
+
+
+def test_needles_of_a_stretched_remesh_find_their_triangles():
+    """A sphere grid squeezed 1 : 40 along one axis is all needles, as remeshes of stretched maps
+    are: the cell pieces along them give the brute-force distances."""
+    S, F = icosphere(3)
+    V = S * np.array([40.0, 1.0, 1.0])
+    rng = np.random.default_rng(5)
+    points = np.vstack([sample_surface(V, F, 300, seed=2) + 0.3 * rng.normal(size=(300, 3)),
+                        40 * rng.normal(size=(30, 3))])
+    assert np.allclose(point_mesh_distance(points, V, F), brute_force(points, V, F), rtol=1e-10, atol=1e-13)

@@ -2,10 +2,10 @@
 
 Point-to-mesh distance is exact. Candidate triangles come from a KD-tree, and the closest point on
 each candidate is Ericson's region test ("Real-Time Collision Detection", 2005, 5.1.5),
-vectorized. The tree holds the centroids of small pieces of the triangles: a triangle much larger
-than the typical one is cut (virtually, by regular s x s subdivision) into s**2 pieces, so that
-every point of a triangle lies within rho <= R of one of its pieces' centroids, R one radius for
-the whole mesh. Each piece is lifted to 4-d at height sqrt(R^2 - rho^2), so that the nearest
+vectorized. The tree holds the centres of small pieces of the triangles: a triangle much larger
+than the typical one is covered by the cells of a square grid laid along its longest edge
+(`_cell_cover`; a needle gets one row of cells), so that every point of a triangle lies within
+rho <= R of one of its pieces' centres, R one radius for the whole mesh. Each piece is lifted to 4-d at height sqrt(R^2 - rho^2), so that the nearest
 pieces in 4-d are those whose balls come closest to holding the query point (power distance), and
 a point's nearest few prove its answer for most points near the surface; the others get every
 triangle with a piece centroid closer than u + rho tested (u an upper bound of the distance),
@@ -125,15 +125,43 @@ def _degenerate(ab, ac, n):
     return _dot(n, n) <= 1e-24 * scale * scale
 
 
-def _pattern(s):
-    """Barycentric (v, w) of the centroids of the s**2 pieces of a regularly subdivided triangle."""
-    i, j = np.meshgrid(np.arange(s), np.arange(s), indexing="ij")
-    up = (i + j <= s - 1).ravel()
-    down = (i + j <= s - 2).ravel()
-    i, j = i.ravel(), j.ravel()
-    return np.concatenate(
-        [np.stack([i[up] + 1 / 3, j[up] + 1 / 3], axis=1), np.stack([i[down] + 2 / 3, j[down] + 2 / 3], axis=1)]
-    ) / s
+def _cell_cover(a, b, c, r):
+    """Pieces of radius at most r that cover the triangles a, b, c (each (m, 3)): the cells of a
+    grid of squares of side sqrt(2) r (shrunk to fit) in each triangle's frame, x along its
+    longest edge and y towards the opposite corner (which lies over that edge), those that meet
+    the triangle. A needle gets one row of cells, where the s x s subdivision of its corners gave
+    s**2 pieces stacked along it (remeshes of stretched maps are full of needles). Returns the
+    triangle (k,), centre (k, 3) and radius (k,) (half the cell's diagonal) of every piece."""
+    P = np.stack([a, b, c], axis=1)
+    rows = np.arange(len(a))
+    first = np.argmax(np.stack([_sq(b - a), _sq(c - b), _sq(a - c)], axis=1), axis=1)
+    p0, p1, p2 = (P[rows, (first + k) % 3] for k in range(3))
+    L = np.sqrt(_sq(p1 - p0))
+    e = np.divide(p1 - p0, L[:, None], out=np.zeros_like(p0), where=L[:, None] > 0)
+    xc = np.clip(_dot(p2 - p0, e), 0.0, L)
+    y = p2 - p0 - xc[:, None] * e
+    H = np.sqrt(_sq(y))
+    up = np.divide(y, H[:, None], out=np.zeros_like(y), where=H[:, None] > 0)
+    cols = np.maximum(np.ceil(L / (np.sqrt(2.0) * r)), 1).astype(np.int64)
+    most = np.maximum(np.ceil(H / (np.sqrt(2.0) * r)), 1).astype(np.int64)
+    w, h = L / cols, H / most
+    # column i of a triangle spans x in [i w, (i + 1) w]; the triangle's height over x is a tent
+    # with its top H at xc, highest in the column at x clipped to it
+    tri = np.repeat(rows, cols)
+    i = np.arange(len(tri)) - np.repeat(np.cumsum(cols) - cols, cols)
+    x = np.clip(xc[tri], i * w[tri], (i + 1) * w[tri])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        top = H[tri] * np.where(x <= xc[tri], np.where(xc[tri] > 0, x / xc[tri], 1.0),
+                                np.where(L[tri] > xc[tri], (L[tri] - x) / (L[tri] - xc[tri]), 1.0))
+        # rows of cells the column needs (1 for a segment); rounding may add one, never drop one
+        need = np.where(h[tri] > 0, np.ceil(top / h[tri] * (1 + 1e-12)), 1.0)
+    need = np.clip(need, 1, most[tri]).astype(np.int64)
+    owner = np.repeat(tri, need)
+    j = np.arange(len(owner)) - np.repeat(np.cumsum(need) - need, need)
+    i = np.repeat(i, need)
+    centre = (p0[owner] + ((i + 0.5) * w[owner])[:, None] * e[owner]
+              + ((j + 0.5) * h[owner])[:, None] * up[owner])  # fmt: skip
+    return owner, centre, 0.5 * np.sqrt(w[owner] ** 2 + h[owner] ** 2)
 
 
 class _Search:
@@ -142,35 +170,29 @@ class _Search:
     def __init__(self, V, F):
         a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
         self.T, self.degenerate, n = _face_table(a, b, c)
-        ab, ac = self.T[3:6].T, self.T[6:9].T
         centroid = (a + b + c) / 3.0
         radius = np.sqrt(np.maximum(np.maximum(_sq(a - centroid), _sq(b - centroid)), _sq(c - centroid)))
         r = max(float(np.quantile(radius, QUANTILE)), float(radius.max()) * 1e-6, 1e-300)
         while True:
-            pieces = np.ceil(radius / r).clip(min=1).astype(np.int64)
-            if (pieces**2).sum() <= PIECES_PER_FACE * len(F) or pieces.max() == 1:
+            # a triangle within r of its centroid is one piece; larger ones are covered by cells
+            big = np.flatnonzero(radius > r)
+            owner, centre, rho = _cell_cover(a[big], b[big], c[big], r)
+            if len(owner) + len(F) - len(big) <= PIECES_PER_FACE * len(F) or len(big) == 0:
                 break
             r *= 1.25
-        owner, points = [np.flatnonzero(pieces == 1)], [centroid[pieces == 1]]
-        for s in np.unique(pieces[pieces > 1]):
-            faces = np.flatnonzero(pieces == s)
-            vw = _pattern(int(s))
-            owner.append(np.repeat(faces, len(vw)))
-            points.append(
-                (a[faces, None] + vw[None, :, :1] * ab[faces, None] + vw[None, :, 1:] * ac[faces, None]).reshape(-1, 3)
-            )
-        self.owner = np.concatenate(owner)
-        self.centre = np.concatenate(points)
+        one = np.flatnonzero(radius <= r)
+        self.owner = np.concatenate([one, big[owner]])
+        self.centre = np.concatenate([centroid[one], centre])
         # unit normal and offset of each triangle's plane (0 for zero-area ones: no bound)
         length = np.sqrt(_sq(n))
         flat = ~self.degenerate[:, None] & (length[:, None] > 0)
         unit = np.divide(n, length[:, None], out=np.zeros_like(n), where=flat)
         self.plane = np.concatenate([unit, -_dot(unit, a)[:, None]], axis=1)
         self.scale = float(np.abs(V).max()) if len(V) else 0.0
-        # every point of a triangle is within rho of one of its pieces' centroids
-        self.rho = ((radius / pieces) * (1 + 1e-9))[self.owner]
+        # every point of a triangle is within rho of one of its pieces' centres
+        self.rho = np.concatenate([radius[one], rho]) * (1 + 1e-9)
         self.radius = float(self.rho.max())
-        # a piece sits at height sqrt(R^2 - rho^2) over its centroid, a point p at (p, 0): their
+        # a piece sits at height sqrt(R^2 - rho^2) over its centre, a point p at (p, 0): their
         # 4-d distance D has D^2 - R^2 = |p - c|^2 - rho^2 (the power distance), so the nearest
         # pieces in 4-d are those whose balls come closest to holding p, and D - R <= |p - c| - rho
         # bounds the distance to the piece's triangle from below as in 3-d
