@@ -74,7 +74,8 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     stem), whose plain determinant a . (b x c), which point location relies on, is rounding
     noise."""
     from ..mesh.io import validate
-    from .align import MIN_DET, orientation_pair, condition_map, precision_hint, stable_normalize  # align builds on this module
+    # align builds on this module
+    from .align import MIN_DET, condition_map, orientation_pair, precision_hint, stable_normalize
     from .parallel import parallel_map
 
     if len(maps) != len(meshes):

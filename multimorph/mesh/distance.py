@@ -5,13 +5,13 @@ each candidate is Ericson's region test ("Real-Time Collision Detection", 2005, 
 vectorized. The tree holds the centres of small pieces of the triangles: a triangle much larger
 than the typical one is covered by the cells of a square grid laid along its longest edge
 (`_cell_cover`; a needle gets one row of cells), so that every point of a triangle lies within
-rho <= R of one of its pieces' centres, R one radius for the whole mesh. Each piece is lifted to 4-d at height sqrt(R^2 - rho^2), so that the nearest
-pieces in 4-d are those whose balls come closest to holding the query point (power distance), and
-a point's nearest few prove its answer for most points near the surface; the others get every
-triangle with a piece centroid closer than u + rho tested (u an upper bound of the distance),
-found for all points at once by one fixed-radius search between two KD-trees per group of
-similar u. A candidate's plane must be within u too (most neighbours of the closest triangle
-tilt away). Queries run in Z-order, which keeps the tree in cache. Nothing loops over points or
+rho <= R of one of its pieces' centres, R one radius for the whole mesh. Each piece is lifted to
+4-d at height sqrt(R^2 - rho^2), so that the nearest pieces in 4-d are those whose balls come
+closest to holding the query point (power distance), and a point's nearest few prove its answer
+for most points near the surface; the others get every triangle with a piece centre closer than
+u + rho tested (u an upper bound of the distance), found for all points at once by one
+fixed-radius search between two KD-trees per group of similar u. A candidate's plane must be
+within u too (most neighbours of the closest triangle tilt away). Queries run in Z-order, which keeps the tree in cache. Nothing loops over points or
 triangles in Python.
 """
 
@@ -129,9 +129,10 @@ def _cell_cover(a, b, c, r):
     """Pieces of radius at most r that cover the triangles a, b, c (each (m, 3)): the cells of a
     grid of squares of side sqrt(2) r (shrunk to fit) in each triangle's frame, x along its
     longest edge and y towards the opposite corner (which lies over that edge), those that meet
-    the triangle. A needle gets one row of cells, where the s x s subdivision of its corners gave
-    s**2 pieces stacked along it (remeshes of stretched maps are full of needles). Returns the
-    triangle (k,), centre (k, 3) and radius (k,) (half the cell's diagonal) of every piece."""
+    the triangle. A needle gets one row of cells (remeshes of stretched maps are full of needles;
+    a regular s x s subdivision would stack s**2 overlapping pieces along one, which no short list
+    of nearest pieces can rule out). Returns the triangle (k,), centre (k, 3) and radius (k,) (half
+    the cell's diagonal) of every piece."""
     P = np.stack([a, b, c], axis=1)
     rows = np.arange(len(a))
     first = np.argmax(np.stack([_sq(b - a), _sq(c - b), _sq(a - c)], axis=1), axis=1)
