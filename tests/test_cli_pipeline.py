@@ -8,6 +8,7 @@ import pytest
 
 import multimorph
 from multimorph.cli import main
+from multimorph.errors import MultimorphError
 
 from conftest import MESHES
 
@@ -109,6 +110,26 @@ def test_remesh_command_makes_raw_meshes_compatible(tmp_path, capsys):
         assert point_mesh_distance(P, V, F).max() < 1e-9 * np.linalg.norm(np.ptp(V, axis=0))
         r = multimorph.inspect(P, ms.F)
         assert r["usable"] and r["outward"]
+
+
+def test_a_set_far_out_of_the_float_range_is_the_set_of_its_shapes_scaled():
+    """A set in units far out of range (2**-600 of spot and the bunny) is remeshed in range, and
+    its positions, motions and diagonals come back in its own units: exactly the unscaled set's,
+    scaled. A shape 1e160 times smaller than the others is refused, naming it."""
+    from multimorph.correspond.compatible import make_compatible
+
+    meshes = [multimorph.read(MESHES / "genus0" / f"{name}.obj") for name in ("spot", "bunny")]
+    ms, report = make_compatible(meshes, ["spot", "bunny"], grid="ico:3")
+    tiny, tiny_report = make_compatible([(np.ldexp(V, -600), F) for V, F in meshes], ["spot", "bunny"], grid="ico:3")
+    np.testing.assert_array_equal(tiny.F, ms.F)
+    np.testing.assert_array_equal(tiny.P, np.ldexp(ms.P, -600))
+    for a, b in zip(tiny_report["shapes"], report["shapes"]):
+        assert a["diagonal"] == np.ldexp(b["diagonal"], -600) and a["hausdorff"] == b["hausdorff"]
+    for a, b in zip(tiny_report["motions"], report["motions"]):
+        assert a["rotation"] == b["rotation"]
+        np.testing.assert_array_equal(a["translation"], np.ldexp(b["translation"], -600))
+    with pytest.raises(MultimorphError, match=r"^bunny: its coordinates are about 10\^160 times smaller than those of spot"):
+        make_compatible([meshes[0], (meshes[1][0] * 1e-160, meshes[1][1])], ["spot", "bunny"], grid="ico:3")
 
 
 def test_embedding_in_worker_processes_gives_the_serial_maps(monkeypatch):

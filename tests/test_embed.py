@@ -92,6 +92,22 @@ def test_the_report_measures_what_the_tests_measure(method):
     assert info["vertices"] == len(V) and info["faces"] == len(F)
 
 
+@pytest.mark.parametrize("method", ["conformal", "area"])
+def test_a_mesh_far_out_of_the_float_range_gets_the_map_of_its_shape(method):
+    """Sphere maps do not depend on scale. Scaled by a power of two, far beyond where areas and
+    cotangents overflow or underflow, spot gets the very same map (it is brought back into range
+    exactly); scaled by 1e160 or 1e-160 (rounded), a map as close as that rounding allows. The
+    unguarded factorizations failed there, and at 1e-80 the map came out wrong."""
+    V, F = multimorph.read(MESHES / "genus0" / "spot.obj")
+    S = multimorph.embed(V, F, method=method)
+    for k in (-1000, -300, 300, 1000):
+        np.testing.assert_array_equal(multimorph.embed(np.ldexp(V, k), F, method=method), S)
+    for factor in (1e-160, 1e-80, 1e80, 1e160):
+        T = multimorph.embed(V * factor, F, method=method)
+        assert_bijective(T, F, len(V))
+        assert np.abs(T - S).max() < 1e-9
+
+
 def test_default_method_is_in_the_table():
     assert E.DEFAULT_METHOD in E.METHODS
     V, F = samples.icosphere(2)

@@ -14,6 +14,7 @@ import numpy as np
 from ..errors import MultimorphError
 from ..mesh.check import require_sphere_topology
 from ..mesh.io import read
+from ..mesh.measure import SAFE_RANGE, safe_exponent
 from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh, conformal_starts
@@ -78,6 +79,19 @@ def embed_for_alignment(meshes, names, method=DEFAULT_METHOD, align=DEFAULT_MODE
     return embedded, conformal, False
 
 
+def _require_similar_units(meshes, names):
+    """Raise unless every shape's coordinates, scaled to the set's largest, stay above
+    2**-SAFE_RANGE (a shape of zero size is left to the mesh checks): the shapes of one set share
+    a frame, and one 1e20 times smaller than another is a point in it whose areas underflow."""
+    top = [float(np.abs(V).max()) if np.size(V) else 0.0 for V, _ in meshes]
+    big = int(np.argmax(top))
+    for name, t in zip(names, top):
+        if 0.0 < t < 2.0**-SAFE_RANGE * top[big]:
+            raise MultimorphError(
+                f"{name}: its coordinates are about 10^{np.log10(top[big]) - np.log10(t):.0f} times smaller than "
+                f"those of {names[big]}; the shapes of one set must be in similar units: scale it")
+
+
 def make_compatible(
     meshes,
     names,
@@ -107,6 +121,11 @@ def make_compatible(
         raise MultimorphError("at least two shapes are needed to make a compatible set")
     seconds = {}
     start = time.perf_counter()
+    # shapes far out of the float range's middle are worked on scaled by a power of two (exact),
+    # the positions, motions and diagonals given back in their own units
+    k = safe_exponent(*(V for V, _ in meshes))
+    meshes = [(np.ldexp(np.asarray(V, dtype=np.float64), k), F) for V, F in meshes]
+    _require_similar_units(meshes, names)
     embedded, conformal, aligned = embed_for_alignment(meshes, names, method=embed_method, align=align,
                                                        workers=workers, progress=progress)
     maps = [S for S, _ in embedded]
@@ -131,6 +150,11 @@ def make_compatible(
 
         morphset, report = merge(meshes, maps, names=names, strategy=strategy or DEFAULT_STRATEGY, progress=progress)
     seconds[correspond] = time.perf_counter() - start
+    if k:
+        morphset = MorphSet(morphset.names, morphset.F, np.ldexp(morphset.P, -k))
+        motions = [(R, np.ldexp(t, -k)) for R, t in motions]
+        for shape in report["shapes"]:
+            shape["diagonal"] = float(np.ldexp(shape["diagonal"], -k))
     report["embedding"] = [{"name": name, **info} for name, (_, info) in zip(names, embedded)]
     report["motions"] = [
         {"name": name, "rotation": R.tolist(), "translation": t.tolist()} for name, (R, t) in zip(names, motions)

@@ -1,8 +1,10 @@
-"""Geometric measures of a triangle mesh: normals, areas, volume, bounding box."""
+"""Geometric measures of a triangle mesh: normals, areas, volume, bounding box, scale."""
 
 from __future__ import annotations
 
 import numpy as np
+
+SAFE_RANGE = 64  # coordinates whose largest magnitude is within 2**±SAFE_RANGE are used as they are
 
 
 def cross(u, v) -> np.ndarray:
@@ -93,3 +95,15 @@ def bounding_box(V) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned bounding box of points V (n, 3): (min (3,), max (3,))."""
     V = np.asarray(V, dtype=np.float64)
     return V.min(axis=0), V.max(axis=0)
+
+
+def safe_exponent(*positions) -> int:
+    """The k for which 2**k times the vertex positions (arrays (n, 3)) has its largest magnitude
+    in [1, 2), or 0 where that magnitude is within 2**±SAFE_RANGE already (or 0). Areas,
+    cotangents and distances multiply up to six coordinates, which overflow or underflow far out
+    (a mesh scaled by 1e80 made the embedding's factorization fail, one scaled by 1e-80 a wrong
+    map); scaling by a power of two (np.ldexp) is exact, and sphere maps do not depend on scale."""
+    top = max((float(np.abs(V).max()) for V in positions if np.size(V)), default=0.0)
+    if not np.isfinite(top) or top == 0.0 or 2.0**-SAFE_RANGE <= top <= 2.0**SAFE_RANGE:
+        return 0  # non-finite coordinates are the input checks' to refuse
+    return 1 - int(np.frexp(top)[1])

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import MeshTopologyError, MultimorphError
 from ..mesh.io import validate
+from ..mesh.measure import safe_exponent
 from . import quality
 
 # relative error of the summed solid angles against 4π that still counts as covering once
@@ -150,6 +151,7 @@ def embed(V, F, method: str = DEFAULT_METHOD, return_info: bool = False, name: s
         raise MultimorphError(f"{name}: a start map is used by the area method only, not by '{method}'")
     began = time.perf_counter()
     V, F = _require_mesh(V, F, name)
+    V = np.ldexp(V, safe_exponent(V))
     tried = []
     fallback = None
     S, info, problem = _run(method, V, F, progress, name, start)
