@@ -330,3 +330,35 @@ def test_needles_of_a_stretched_remesh_find_their_triangles():
     points = np.vstack([sample_surface(V, F, 300, seed=2) + 0.3 * rng.normal(size=(300, 3)),
                         40 * rng.normal(size=(30, 3))])
     assert np.allclose(point_mesh_distance(points, V, F), brute_force(points, V, F), rtol=1e-10, atol=1e-13)
+
+
+def _grid_beside_needles(n=40, needles=400):
+    """A flat n x n grid of small triangles on [0, 1]^2 and, beside it on [1, 2] x [0, 1], a row of
+    needles of height 1: a tenth of the triangles far larger than the median one, as in an
+    adaptive remesh of a tetrahedron (fine along its edges, needles across them)."""
+    x, y = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1), indexing="ij")
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(x.size).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    u = 1 + np.arange(needles + 1) / needles
+    W = np.concatenate([np.stack([u, 0 * u, 0 * u], axis=1), np.stack([u, 0 * u + 1, 0 * u], axis=1)])
+    i, k = np.arange(needles), len(V)
+    F = np.concatenate([np.stack([a, b, c], axis=1), np.stack([a, c, d], axis=1),
+                        np.stack([k + i, k + i + 1, k + needles + 1 + i], axis=1)])
+    return np.concatenate([V, W]), F
+
+
+def test_a_tail_of_large_triangles_does_not_hide_the_small_ones():
+    """Where a tenth of the triangles are far larger than the median one, pieces cut to the top
+    decile's size outrank the small triangles' pieces in 4-d, and a point's nearest few prove
+    nothing (11 % of the points over the grid were proven, and an adaptive remesh of a
+    tetrahedron took 36 s): R follows the median there, most points are proven at once, and the
+    distances stay exact."""
+    V, F = _grid_beside_needles()
+    rng = np.random.default_rng(0)
+    points = np.c_[rng.random((2000, 2)), 1e-3 * rng.normal(size=2000)]
+    search = distance._Search(V, F)
+    _, _, _, proven = distance._fixed_candidates(search, points[spatial_order(points)])
+    assert proven.mean() > 0.9
+    assert np.allclose(point_mesh_distance(points[:300], V, F), brute_force(points[:300], V, F), rtol=1e-10,
+                       atol=1e-13)

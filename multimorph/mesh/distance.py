@@ -29,7 +29,8 @@ CHUNK = 32768  # points per batch, to bound memory
 BLOCK = 8192  # point-triangle pairs per vectorized step
 MAX_PAIRS = 1 << 22  # point-piece pairs per fixed-radius search, to bound memory
 PIECES_PER_FACE = 3  # the tree holds at most this many pieces per triangle on average
-QUANTILE = 0.9  # R starts at this quantile of the triangles' radii
+QUANTILE = 0.9  # R starts at this quantile of the triangles' radii,
+TAIL = 8.0  # or at their median where that quantile is more than this times it (see `_Search`)
 
 
 def _dot(u, v):
@@ -125,6 +126,17 @@ def _degenerate(ab, ac, n):
     return _dot(n, n) <= 1e-24 * scale * scale
 
 
+def _cell_bound(a, b, c, r):
+    """At least as many pieces (m,) as `_cell_cover(a, b, c, r)` makes per triangle: its columns
+    times its most rows, from the longest edge L and the height 2 area / L."""
+    L2 = np.maximum(np.maximum(_sq(b - a), _sq(c - b)), _sq(a - c))
+    L = np.sqrt(L2)
+    H = np.divide(np.sqrt(_sq(cross(b - a, c - a))), L, out=np.zeros_like(L), where=L > 0)
+    side = np.sqrt(2.0) * r
+    # one row more than the height asks for: the cover measures it by another route
+    return np.maximum(np.ceil(L / side), 1) * (np.ceil(H / side) + 1)
+
+
 def _cell_cover(a, b, c, r):
     """Pieces of radius at most r that cover the triangles a, b, c (each (m, 3)): the cells of a
     grid of squares of side sqrt(2) r (shrunk to fit) in each triangle's frame, x along its
@@ -173,14 +185,20 @@ class _Search:
         self.T, self.degenerate, n = _face_table(a, b, c)
         centroid = (a + b + c) / 3.0
         radius = np.sqrt(np.maximum(np.maximum(_sq(a - centroid), _sq(b - centroid)), _sq(c - centroid)))
-        r = max(float(np.quantile(radius, QUANTILE)), float(radius.max()) * 1e-6, 1e-300)
+        # R near the top of the radii keeps the pieces few; but where a tenth of the triangles are
+        # far larger than the typical one (an adaptive remesh of a tetrahedron: needles along its
+        # edges), pieces that large outrank the small ones in 4-d and prove nothing (20k points
+        # took 36 s): then R starts at the median, as far as PIECES_PER_FACE allows
+        middle, top = np.quantile(radius, [0.5, QUANTILE])
+        r = max(float(top if top <= TAIL * middle else middle), float(radius.max()) * 1e-6, 1e-300)
         while True:
-            # a triangle within r of its centroid is one piece; larger ones are covered by cells
+            # a triangle within r of its centroid is one piece; larger ones are covered by cells,
+            # counted before any is made (a small r would make millions)
             big = np.flatnonzero(radius > r)
-            owner, centre, rho = _cell_cover(a[big], b[big], c[big], r)
-            if len(owner) + len(F) - len(big) <= PIECES_PER_FACE * len(F) or len(big) == 0:
+            if _cell_bound(a[big], b[big], c[big], r).sum() + len(F) - len(big) <= PIECES_PER_FACE * len(F):
                 break
             r *= 1.25
+        owner, centre, rho = _cell_cover(a[big], b[big], c[big], r)
         one = np.flatnonzero(radius <= r)
         self.owner = np.concatenate([one, big[owner]])
         self.centre = np.concatenate([centroid[one], centre])
