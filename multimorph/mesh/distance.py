@@ -126,14 +126,11 @@ def _degenerate(ab, ac, n):
     return _dot(n, n) <= 1e-24 * scale * scale
 
 
-def _cell_bound(a, b, c, r):
-    """At least as many pieces (m,) as `_cell_cover(a, b, c, r)` makes per triangle: its columns
-    times its most rows, from the longest edge L and the height 2 area / L."""
-    L2 = np.maximum(np.maximum(_sq(b - a), _sq(c - b)), _sq(a - c))
-    L = np.sqrt(L2)
-    H = np.divide(np.sqrt(_sq(cross(b - a, c - a))), L, out=np.zeros_like(L), where=L > 0)
+def _cell_bound(L, H, r):
+    """At least as many pieces (m,) as `_cell_cover` makes per triangle at radius r: its columns
+    times its most rows, from the longest edges L (m,) and the heights H (m,) over them (one row
+    more than H asks for: the cover measures the height by another route)."""
     side = np.sqrt(2.0) * r
-    # one row more than the height asks for: the cover measures it by another route
     return np.maximum(np.ceil(L / side), 1) * (np.ceil(H / side) + 1)
 
 
@@ -178,7 +175,7 @@ def _cell_cover(a, b, c, r):
 
 
 class _Search:
-    """Triangle data and the KD-tree over the centroids of their pieces, lifted to 4-d."""
+    """Triangle data and the KD-tree over the centres of their pieces, lifted to 4-d."""
 
     def __init__(self, V, F):
         a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
@@ -191,11 +188,13 @@ class _Search:
         # took 36 s): then R starts at the median, as far as PIECES_PER_FACE allows
         middle, top = np.quantile(radius, [0.5, QUANTILE])
         r = max(float(top if top <= TAIL * middle else middle), float(radius.max()) * 1e-6, 1e-300)
+        longest = np.sqrt(np.maximum(np.maximum(_sq(b - a), _sq(c - b)), _sq(a - c)))
+        height = np.divide(np.sqrt(_sq(n)), longest, out=np.zeros_like(longest), where=longest > 0)
         while True:
             # a triangle within r of its centroid is one piece; larger ones are covered by cells,
             # counted before any is made (a small r would make millions)
             big = np.flatnonzero(radius > r)
-            if _cell_bound(a[big], b[big], c[big], r).sum() + len(F) - len(big) <= PIECES_PER_FACE * len(F):
+            if _cell_bound(longest[big], height[big], r).sum() + len(F) - len(big) <= PIECES_PER_FACE * len(F):
                 break
             r *= 1.25
         owner, centre, rho = _cell_cover(a[big], b[big], c[big], r)
