@@ -150,9 +150,16 @@ TIME_RUNS = 3
 
 
 def _spread(values) -> str:
-    """'median s (min-max, N runs)' of a list of seconds."""
+    """'median s (min-max, median of N)' of a list of seconds ('median s' for one)."""
     return (f"{np.median(values):6.2f} s" if len(values) == 1 else
             f"{np.median(values):6.2f} s ({min(values):.2f}-{max(values):.2f}, median of {len(values)})")
+
+
+def _verdict(seconds, goal, count) -> str:
+    """Whether a time for `count` meshes meets a goal stated for all 8."""
+    if count != len(TIME_SHAPES):
+        return "partial run"
+    return "meets" if seconds <= goal else "misses"
 
 
 def bench_time(quick=False, runs=TIME_RUNS):
@@ -182,10 +189,9 @@ def bench_time(quick=False, runs=TIME_RUNS):
         totals.append(time.perf_counter() - t)
         for stage, sec in stages.items():
             sec.append(report["seconds_per_stage"][stage])
-    total = float(np.median(totals))
     print(f"  with embedding: {_spread(totals)} (embed {np.median(stages['embed']):.2f}, align "
-          f"{np.median(stages['align']):.2f}, remesh {np.median(stages['remesh']):.2f}); goal <= {GOAL_WITH_EMBED:.0f} s "
-          f"for 8: {'meets' if total <= GOAL_WITH_EMBED and count == 8 else 'misses' if count == 8 else 'partial run'}")
+          f"{np.median(stages['align']):.2f}, remesh {np.median(stages['remesh']):.2f}); goal <= "
+          f"{GOAL_WITH_EMBED:.0f} s for 8: {_verdict(np.median(totals), GOAL_WITH_EMBED, count)}")
 
     # what the embedding stage hands on: area maps, started from the conformal maps aligned by
     # their fields (that search is part of the embedding, as the area maps' starts)
@@ -205,11 +211,10 @@ def bench_time(quick=False, runs=TIME_RUNS):
             resample(V, F, S, G, index=build_index(S, F))
         t_locate.append(time.perf_counter() - t)
     without = [a + r for a, r in zip(t_align, t_remesh)]
-    median = float(np.median(without))
     print(f"  without embedding: {_spread(without)} (align {np.median(t_align):.2f} given the aligned conformal maps, "
           f"remesh {np.median(t_remesh):.2f}, in worker processes, with the report's distances; locating and placing "
           f"all grid points alone, one mesh after another: {np.median(t_locate):.2f}); goal <= {GOAL_WITHOUT:.0f} s "
-          f"for 8: {'meets' if median <= GOAL_WITHOUT and count == 8 else 'misses' if count == 8 else 'partial run'}")
+          f"for 8: {_verdict(np.median(without), GOAL_WITHOUT, count)}")
     print(f"  point location: {np.median(t_locate) / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
 
 
