@@ -1052,7 +1052,7 @@ def conformal_starts(meshes, conformal) -> list[np.ndarray] | None:
     return parallel_map(moved, len(meshes), big)
 
 
-def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=False):
+def assisted_params(meshes, maps, conformal=None):
     """Rotation params (6,) (see `mobius`) per map for maps without a usable area field (area-preserving maps),
     fitted to the correspondence that the shapes' conformal maps give: each shape is embedded
     conformally as well (`sphere.embed`, method "conformal"), those maps are aligned by their area
@@ -1063,45 +1063,67 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=F
     most vertices; the rotation is then polished so that the shapes' conformal factors (their
     fields, intrinsic) agree on the maps themselves, area by area (`_polish_rotation`; lion poses:
     mean distance from the true correspondence 10.2 % -> 7.4 %). None if the conformal maps cannot
-    be made or aligned. conformal: the shapes' conformal maps, if already made (the embedding
-    stage makes them in its worker processes); aligned: they are conditioned and aligned already
-    (`conformal_starts`), so neither is repeated. With return_fields, also the N
-    fields (n_i,) of the conformal maps (None where there are no params)."""
-    from ..sphere.embed import embed
+    be made or aligned. conformal: the shapes' conformal maps, if already made. (`align_for_remesh`
+    does the same through `_Assist`, each shape in one job with its map's move.)"""
+    assist = _Assist.made(meshes, maps[0], conformal, aligned=False)
+    if assist is None:
+        return None
+    fitted = parallel_map(lambda j: assist.rotation(j + 1, maps[j + 1]), len(meshes) - 1, _parallel(meshes))
+    return [np.zeros(6)] + [p for p, _ in fitted]
 
-    try:
-        if conformal is None:
-            conformal = [embed(V, F, method="conformal") for V, F in meshes]
-        big = _parallel(meshes)
-        F0 = meshes[0][1]
-        if aligned:
-            # conditioned and moved by `conformal_starts` (conditioning them again would cost a
-            # failed try on each map whose limb tips are finer than any fit can lift)
-            params = [np.zeros(6)] * len(meshes)
-            fields = parallel_map(lambda k: area_field(*meshes[k], conformal[k])[2], len(meshes), big)
-            C0 = conformal[0]
-        else:
-            given = conformal
-            conformal = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]),
-                                     len(meshes), big)
-            params, fields = field_params(meshes, conformal, return_fields=True)
-            if params is None:
-                return (None, None) if return_fields else None
-            # the first aligned conformal map in full, to locate in; of the others only the
-            # points that are located (a fold-free map of them is not needed)
-            C0 = transform_map(conformal[0], F0, params=params[0])
-    except MultimorphError:
-        return (None, None) if return_fields else None
-    index = build_index(C0, F0)
-    ref = _FieldReader(F0, maps[0], fields[0])
 
-    def polished(j):
-        k = j + 1
-        Fk = meshes[k][1]
-        pick = np.linspace(0, len(Fk.ravel()) - 1, min(Fk.size, ASSIST_POINTS)).astype(np.int64)
-        v = np.unique(Fk.ravel()[pick])
-        face, bary = locate(C0, F0, stable_normalize(mobius(conformal[k][v], params[k])), index=index)
-        A, B = maps[k][v], normalize(np.einsum("kj,kjc->kc", bary, maps[0][F0[face]]))
+class _Assist:
+    """What `assisted_params` fits every map's rotation with: the shapes, their conformal maps with
+    the Möbius params that align them, the first one aligned (C0) with its search index, and a
+    reader of the first conformal field on the first (area) map. Made in the parent process, read
+    by the per-shape jobs, which find the other fields themselves where they are not known yet."""
+
+    def __init__(self, meshes, conformal, params, fields, C0, ref):
+        self.meshes, self.conformal, self.params, self.fields = meshes, conformal, params, fields
+        self.C0, self.index, self.ref = C0, build_index(C0, meshes[0][1]), ref
+
+    @classmethod
+    def made(cls, meshes, map0, conformal, aligned):
+        """The shared part for the maps whose first is map0 (n_0, 3); None if the conformal maps
+        cannot be made or aligned. conformal: the shapes' conformal maps, made here if None;
+        aligned: they are conditioned and aligned already (`conformal_starts`), so neither is
+        repeated."""
+        from ..sphere.embed import embed
+
+        try:
+            if conformal is None:
+                conformal = [embed(V, F, method="conformal") for V, F in meshes]
+            F0 = meshes[0][1]
+            if aligned:
+                # conditioned and moved by `conformal_starts` (conditioning them again would cost a
+                # failed try on each map whose limb tips are finer than any fit can lift)
+                params = [np.zeros(6)] * len(meshes)
+                fields = [area_field(*meshes[0], conformal[0])[2]] + [None] * (len(meshes) - 1)
+                C0 = conformal[0]
+            else:
+                given = conformal
+                conformal = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]),
+                                         len(meshes), _parallel(meshes))
+                params, fields = field_params(meshes, conformal, return_fields=True)
+                if params is None:
+                    return None
+                # the first aligned conformal map in full, to locate in; of the others only the
+                # points that are located (a fold-free map of them is not needed)
+                C0 = transform_map(conformal[0], F0, params=params[0])
+        except MultimorphError:
+            return None
+        return cls(meshes, conformal, params, fields, C0, _FieldReader(F0, map0, fields[0]))
+
+    def rotation(self, k, S) -> tuple[np.ndarray, np.ndarray]:
+        """(params (6,) of the rotation fitted to shape k's map S (n_k, 3), shape k's conformal
+        field (n_k,)); k >= 1."""
+        (_, F0), (V, F) = self.meshes[0], self.meshes[k]
+        f = area_field(V, F, self.conformal[k])[2] if self.fields[k] is None else self.fields[k]
+        pick = np.linspace(0, len(F.ravel()) - 1, min(F.size, ASSIST_POINTS)).astype(np.int64)
+        v = np.unique(F.ravel()[pick])
+        face, bary = locate(self.C0, F0, stable_normalize(mobius(self.conformal[k][v], self.params[k])),
+                            index=self.index)
+        A, B = S[v], normalize(np.einsum("kj,kjc->kc", bary, self.ref.S[F0[face]]))
         # a rotation only: a boost would crowd the grid on one side of an area-preserving map,
         # and can fold its large triangles
         use = np.ones(len(v), dtype=bool)
@@ -1109,10 +1131,7 @@ def assisted_params(meshes, maps, conformal=None, return_fields=False, aligned=F
             R = kabsch(A[use], B[use])
             res = np.linalg.norm(A @ R.T - B, axis=1)
             use = res <= TRIM * np.median(res) + 1e-300
-        return _rotvec(_polish_rotation(R, ref, maps[k], fields[k]))
-
-    out = [np.zeros(6)] + parallel_map(polished, len(meshes) - 1, big)
-    return (out, fields) if return_fields else out
+        return _rotvec(_polish_rotation(R, self.ref, S, f)), f
 
 
 def align_maps(meshes_aligned, maps, mode: str = DEFAULT_MODE, names=None) -> list[np.ndarray]:
@@ -1251,34 +1270,34 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conf
     meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
     if mode == "none" and landmarks is None:
         return [stable_normalize(S) for S in maps]
-    field = fields = None
+    names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
+    given = maps
+    conditioned = lambda k: condition_map(stable_normalize(given[k]), meshes[k][1])  # noqa: E731
     if mode in ("auto", "warp") and len(meshes) > 1:
-        given = maps
-        maps = parallel_map(lambda k: condition_map(stable_normalize(given[k]), meshes[k][1]), len(given),
-                            _parallel(meshes))
         if conformal is not None and ASSIST:
             # the maps are known not to be conformal: what is left of an area map's field (an
             # uneven one of a limbed shape has some) says nothing about where its parts are
-            field, fields = assisted_params(meshes, maps, conformal, return_fields=True, aligned=conformal_aligned)
-        else:
+            X0 = conditioned(0)
+            assist = _Assist.made(meshes, X0, conformal, conformal_aligned)
+            if assist is not None:
+                # each shape in one job: its map conditioned, its rotation fitted, the map moved
+                def moved(k):
+                    X = X0 if k == 0 else conditioned(k)
+                    p, f = (np.zeros(6), assist.fields[0]) if k == 0 else assist.rotation(k, X)
+                    return _moved_map(X, meshes[k][1], p, names[k]), f
+
+                out, fields = zip(*parallel_map(moved, len(maps), _parallel(meshes)))
+                return _finished(meshes, list(out), list(fields), mode, landmarks, names)
+        maps = parallel_map(conditioned, len(given), _parallel(meshes))
+        if conformal is None or not ASSIST:
             # conformal maps: their area fields align them, intrinsically; no rigid frame to get wrong
             field = field_params(meshes, maps)
             if field is None and ASSIST:
                 field = assisted_params(meshes, maps, conformal)
-    if field is not None:
-        names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
-        out = parallel_map(lambda k: _moved_map(maps[k], meshes[k][1], field[k], names[k]), len(maps),
-                           _parallel(meshes))
-        if mode == "warp" and fields is not None:
-            out = _warped(meshes, out, fields, names)
-        if landmarks is not None:
-            from .landmarks import align_to_landmarks
-
-            # maps aligned through their fields agree already beyond what a rotation or Möbius map
-            # fitted to a few landmarks adds: the warp alone moves them (lion poses, 8 landmarks:
-            # 4.73 % with both fits, 4.46 % with the rotation, 4.11 % with neither)
-            out = align_to_landmarks([F for _, F in meshes], out, landmarks, names=names, aligned=True)
-        return out
+            if field is not None:
+                out = parallel_map(lambda k: _moved_map(maps[k], meshes[k][1], field[k], names[k]), len(maps),
+                                   _parallel(meshes))
+                return _finished(meshes, out, None, mode, landmarks, names)
     transforms = rigid_align(meshes, scale=True) if mode != "none" else None
     aligned = meshes if transforms is None else [(apply_rigid(V, tr), F) for (V, F), tr in zip(meshes, transforms)]
     out = align_maps(aligned, maps, mode, names=names)
@@ -1286,4 +1305,19 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conf
         from .landmarks import align_to_landmarks
 
         out = align_to_landmarks([F for _, F in meshes], out, landmarks, names=names)
+    return out
+
+
+def _finished(meshes, out, fields, mode, landmarks, names):
+    """Maps `out` aligned through fields, warped by the conformal fields (N arrays, or None if the
+    maps are conformal themselves) in mode "warp", then to the landmarks if any are given."""
+    if mode == "warp" and fields is not None:
+        out = _warped(meshes, out, fields, names)
+    if landmarks is not None:
+        from .landmarks import align_to_landmarks
+
+        # maps aligned through their fields agree already beyond what a rotation or Möbius map
+        # fitted to a few landmarks adds: the warp alone moves them (lion poses, 8 landmarks:
+        # 4.73 % with both fits, 4.46 % with the rotation, 4.11 % with neither)
+        out = align_to_landmarks([F for _, F in meshes], out, landmarks, names=names, aligned=True)
     return out
