@@ -12,9 +12,11 @@ fitted exponent of seconds ~ vertices^k. Seconds are wall clock of embed() (inpu
 verification; not the quality report); CPU seconds (of the same, the report's measured again and
 subtracted) are printed too, since a busy machine slows wall clock.
 Part 3 (in a full run): for the smooth meshes of the angle goal, the conformal map's mean angle
-distortion next to the lowest that minimizing the corner angles' differences directly reaches from
-it (scipy's least_squares, robust soft-L1 loss, every vertex free on the sphere, folds allowed): how
-much lower any sphere map near the conformal one gets on these triangulations.
+distortion next to the published fast spherical conformal map's (`published_conformal`, the
+authors' MATLAB steps redone here) and the lowest that minimizing the corner angles' differences
+directly reaches from it (scipy's least_squares, robust soft-L1 loss, every vertex free on the
+sphere, folds allowed): how much lower any sphere map near the conformal one gets on these
+triangulations.
 Part 4 (in a full run; alone with --shuffled): the smooth genus-0 meshes and all lion poses with
 their vertices and faces shuffled (two seeds), through the area map: its starts depend on the
 vertex order (the band map's poles), so a shuffle takes other paths through it.
@@ -28,7 +30,6 @@ subset of the methods; --runs: runs at 50k for the median, default 3; --angle-fl
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -147,16 +148,84 @@ def angle_floor(V, F, S, max_nfev=60):
     return normalize(out.x.reshape(n, 3))
 
 
+def published_conformal(V, F):
+    """The published fast spherical conformal map (Choi, Lam and Lui 2015) as its authors' MATLAB
+    code runs it, for reference (S (n, 3), unit vectors): the mesh's most regular face is the big
+    triangle, laid flat and fixed, and the cotan Laplace equation gives every other vertex inside
+    it; inverse stereographic projection after the rescaling that balances the big triangle's
+    size against the southernmost face's; then the tenth of the vertices nearest the south pole
+    stay fixed and a linear Beltrami solve composes the map with the quasi-conformal map of the
+    distortion measured in the south-pole projection, which cancels it near the big triangle."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sla
+
+    from multimorph.mesh.laplacian import cotan_laplacian
+
+    def to_sphere(z, sign):  # the authors' projections: z = 0 to the south pole (sign 1) or north (-1)
+        r2 = np.abs(z) ** 2
+        return np.column_stack([2 * z.real, 2 * z.imag, sign * (r2 - 1)]) / (1 + r2)[:, None]
+
+    def solve_fixed(A, fixed, values):  # A's rows of the fixed vertices replaced by the identity
+        mask = np.zeros(len(V), dtype=bool)
+        mask[fixed] = True
+        A = (sp.diags((~mask).astype(float)) @ A + sp.diags(mask.astype(float))).tocsc()
+        b = np.zeros(len(V), dtype=complex)
+        b[fixed] = values
+        return sla.splu(A.astype(complex)).solve(b)
+
+    n = len(V)
+    a, b, c = (V[F[:, k]] for k in range(3))
+    e = np.stack([np.linalg.norm(b - c, axis=1), np.linalg.norm(c - a, axis=1), np.linalg.norm(a - b, axis=1)], axis=1)
+    big = int(np.argmin(np.abs(e / e.sum(axis=1, keepdims=True) - 1 / 3).sum(axis=1)))
+    p = F[big]
+    u, w = V[p[1]] - V[p[0]], V[p[2]] - V[p[0]]
+    angle = np.arctan2(np.linalg.norm(np.cross(u, w)), u @ w)
+    z = solve_fixed(cotan_laplacian(V, F), p, [0, 1, np.linalg.norm(w) / np.linalg.norm(u) * np.exp(1j * angle)])
+    z -= z.mean()
+    S = to_sphere(z, 1)
+    zs = (S[:, 0] + 1j * S[:, 1]) / (1 + S[:, 2])
+    order = np.argsort(np.abs(z[F]).sum(axis=1))
+    inner = order[1] if order[0] == big else order[0]
+    side = lambda x, f: np.abs(x[F[f]] - x[np.roll(F[f], -1)]).mean()  # noqa: E731
+    z *= np.sqrt(side(z, big) * side(zs, inner)) / side(z, big)
+    S = to_sphere(z, 1)
+    fixed = np.argsort(S[:, 2])[: max(round(n / 10), 3)]
+    P = (S[:, 0] + 1j * S[:, 1]) / (1 + S[:, 2])
+    # the Beltrami coefficient of each face's affine map from P to the mesh, from its first
+    # fundamental form (as the authors compute it: |mu| < 1 also where P's triangle is flipped)
+    e1, e2 = P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]]
+    X1, X2 = b - a, c - a
+    det = (e1.real * e2.imag - e2.real * e1.imag)[:, None]
+    Ju, Jv = (X1 * e2.imag[:, None] - X2 * e1.imag[:, None]) / det, (X2 * e1.real[:, None] - X1 * e2.real[:, None]) / det
+    E, G, Fm = (Ju * Ju).sum(axis=1), (Jv * Jv).sum(axis=1), (Ju * Jv).sum(axis=1)
+    mu = (E - G + 2j * Fm) / (E + G + 2 * np.sqrt(np.maximum(E * G - Fm**2, 0.0)))
+    # the linear Beltrami solver: div(A grad f) = 0 with A from mu, P1 elements on the plane P
+    q = 1 - np.abs(mu) ** 2
+    A11, A12, A22 = (1 - 2 * mu.real + np.abs(mu) ** 2) / q, -2 * mu.imag / q, (1 + 2 * mu.real + np.abs(mu) ** 2) / q
+    g = 1j * (P[np.roll(F, -2, axis=1)] - P[np.roll(F, -1, axis=1)])  # each corner's opposite edge turned by 90°
+    area = 0.5 * np.abs((np.conj(P[F[:, 1]] - P[F[:, 0]]) * (P[F[:, 2]] - P[F[:, 0]])).imag)
+    K = [(A11 * g[:, i].real * g[:, j].real + A12 * (g[:, i].real * g[:, j].imag + g[:, i].imag * g[:, j].real)
+          + A22 * g[:, i].imag * g[:, j].imag) / area for i in range(3) for j in range(3)]
+    rows = np.concatenate([F[:, i] for i in range(3) for _ in range(3)])
+    cols = np.concatenate([F[:, j] for _ in range(3) for j in range(3)])
+    L = sp.coo_matrix((np.concatenate(K), (rows, cols)), shape=(n, n)).tocsr()
+    return to_sphere(solve_fixed(L, fixed, P[fixed]), -1)
+
+
 def bench_angle_floor():
-    print("angle distortion: the conformal map against the floor reached by minimizing it directly")
-    print(f"{'mesh':16s} {'verts':>7s} {'conformal':>9s} {'floor':>7s} {'folds':>5s} {'s':>6s}  goal 1.5 deg")
+    print("angle distortion: the conformal map against the published fast spherical conformal map "
+          "(reimplemented) and the floor reached by minimizing it directly")
+    print(f"{'mesh':16s} {'verts':>7s} {'conformal':>9s} {'published':>9s} {'folds':>5s} {'floor':>7s} {'folds':>5s} "
+          f"{'s':>6s}  goal 1.5 deg")
     for name in sorted(SMOOTH):
         V, F = multimorph.read(next(GENUS0.glob(f"{name}.*")))
         S = multimorph.embed(V, F, method="conformal")
+        P = published_conformal(V, F)
         t = time.perf_counter()
         X = angle_floor(V, F, S)
         seconds = time.perf_counter() - t
         print(f"{name:16s} {len(V):7d} {quality.angle_distortion(V, F, S)[0]:9.3f} "
+              f"{quality.angle_distortion(V, F, P)[0]:9.3f} {quality.folds(P, F):5d} "
               f"{quality.angle_distortion(V, F, X)[0]:7.3f} {quality.folds(X, F):5d} {seconds:6.1f}", flush=True)
 
 
@@ -191,26 +260,35 @@ def bench_shuffled(seeds=(11, 12)):
     return misses
 
 
-def _option(flag, default=None):
-    if flag in sys.argv:
-        i = sys.argv.index(flag)
-        if i + 1 < len(sys.argv):
-            return sys.argv[i + 1]
-    return default
+def _arguments():
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="no igea nor the split armadillo, sizes to 100k")
+    ap.add_argument("--full", action="store_true", help="also the area map at 500k vertices (minutes)")
+    ap.add_argument("--only", help="part 1 only for the meshes whose name contains one of these comma-separated "
+                                   "words; 'none' for no mesh")
+    ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of the methods")
+    ap.add_argument("--runs", type=int, default=3, help="runs at 50k for the median (default 3)")
+    ap.add_argument("--no-scaling", action="store_true", help="part 1 alone")
+    ap.add_argument("--angle-floor", action="store_true", help="part 3 alone")
+    ap.add_argument("--shuffled", action="store_true", help="part 4 alone")
+    return ap.parse_args()
 
 
 def main():
-    if "--angle-floor" in sys.argv:
+    args = _arguments()
+    if args.angle_floor:
         bench_angle_floor()
         return
-    if "--shuffled" in sys.argv:
+    if args.shuffled:
         bench_shuffled()
         return
-    quick = "--quick" in sys.argv
-    methods = [m for m in _option("--methods", ",".join(METHODS)).split(",") if m in METHODS]
-    only = _option("--only")
+    quick = args.quick
+    methods = [m for m in args.methods.split(",") if m in METHODS]
+    only = args.only
     words = None if only is None else [w for w in only.split(",") if w and w != "none"]
-    runs = int(_option("--runs", "3"))
+    runs = args.runs
     print("goals:")
     for m in methods:
         print(f"  {m:9s} {GOALS.get(m, '')}")
@@ -249,7 +327,7 @@ def main():
                   f"{r['angle_distortion_mean_deg']:8.3f} {r['angle_distortion_max_deg']:7.2f} "
                   f"{r['area_distortion']:7.3f} {r['seconds']:6.2f} {r['cpu']:6.2f}  "
                   f"{'; '.join(notes) if notes else 'ok'}", flush=True)
-    if "--no-scaling" in sys.argv:
+    if args.no_scaling:
         print()
         print("goal misses:", ", ".join(misses) if misses else "none")
         return
@@ -258,7 +336,7 @@ def main():
     freqs = [71, 100] if quick else [71, 100, 141, 224]
     timed = [m for m in ("conformal", "area") if m in methods]
     # the area map at 500k vertices alone takes minutes: only with --full
-    skip = {"area": {224}} if "--full" not in sys.argv else {}
+    skip = {"area": {224}} if not args.full else {}
     print(f"{'vertices':>9s} " + " ".join(f"{m + ' s':>12s} {'cpu':>6s}" for m in timed))
     sizes, secs, cpus = [], {m: [] for m in timed}, {m: [] for m in timed}
     for f in freqs:
