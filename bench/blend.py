@@ -197,5 +197,8 @@ def bench_quality():
 
 
 if __name__ == "__main__":
+    import argparse
+
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # --help; no options
     results = [bench_linear(), bench_rigid_speed(), bench_quality()]
     print("\nall goals met" if all(results) else "\nsome goals not met")
