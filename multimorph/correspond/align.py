@@ -620,7 +620,13 @@ def repair_map(S, F, name="map", pinned=None) -> np.ndarray:
     Raises MultimorphError if folds remain."""
     from ..sphere.foldfree import untangle
 
-    X = condition_map(stable_normalize(S), F, pinned)
+    X = stable_normalize(S)
+    stable, plain = orientation_pair(X, F)
+    if (stable >= MIN_DET).all() and (plain > 0.0).all():
+        # nothing to condition and no fold (normalizing X again changes no bit): what
+        # `condition_map` and `is_fold_free` would find, without computing it twice more
+        return X
+    X = condition_map(X, F, pinned)
     rounds = 0 if pinned is None else UNTANGLE_ROUNDS
     while not is_fold_free(X, F):
         if rounds == UNTANGLE_ROUNDS:
