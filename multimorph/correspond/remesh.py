@@ -325,12 +325,23 @@ def remesh(
             # cheap estimate first; the sampled distances only once the estimate is met
             index_grid = build_index(GS, GF)
             E, FE = unique_edges(GF)
-            err, length = np.zeros(len(GF)), np.zeros(len(E))
-            for i, shape in enumerate(shapes):
+
+            def estimated(i):
+                # one job per shape and round: the grid points the last split added placed on the
+                # shape, then its error estimate (8 shapes of 50k vertices: 1.2 s per round in one
+                # process)
                 t = time.perf_counter()
-                e, l = _face_errors(GS, GF, P[i], shape, indices[i], index_grid, diag[i], E, FE)
+                V, F, S = shapes[i]
+                new = resample(V, F, S, GS[len(P[i]):], index=indices[i]) if len(P[i]) < len(GS) else P[i][:0]
+                e, l = _face_errors(GS, GF, np.concatenate([P[i], new]), shapes[i], indices[i], index_grid, diag[i],
+                                    E, FE)
+                return new, e, l, time.perf_counter() - t
+
+            err, length = np.zeros(len(GF)), np.zeros(len(E))
+            for i, (new, e, l, sec) in enumerate(parallel_map(estimated, N, parallel)):
+                P[i] = np.concatenate([P[i], new])
                 err, length = np.maximum(err, e), np.maximum(length, l)
-                seconds[i]["refine"] += time.perf_counter() - t
+                seconds[i]["refine"] += sec
             # ties (equal lengths on every shape) go to the longer chord on the sphere
             length += 1e-9 * np.linalg.norm(GS[E[:, 0]] - GS[E[:, 1]], axis=1)
             estimate = float(err.max())
@@ -354,13 +365,8 @@ def remesh(
             split = _limit_marks(GS, GF, order, budget, E, FE, length)
             if split is None:
                 break
-            n_old = len(GS)
-            GS, GF = _bisect(GS, GF, *split)
+            GS, GF = _bisect(GS, GF, *split)  # the next round places the new vertices
             rounds += 1
-            for i, (V, F, S) in enumerate(shapes):
-                t = time.perf_counter()
-                P[i] = np.concatenate([P[i], resample(V, F, S, GS[n_old:], index=indices[i])])
-                seconds[i]["refine"] += time.perf_counter() - t
             say("refine", rounds, 0)
         met = None if max_error is None else bool(met)
         zero_area = [_zero_area_faces(P[i], GF, diag[i]) for i in range(N)]
