@@ -42,7 +42,10 @@ from .parallel import parallel_map
 
 DEFAULT_MAX_VERTICES = 100_000
 DEFAULT_SAMPLES = 20_000
-PARALLEL_MIN_POINTS = 100_000  # input and grid vertices of all shapes together below which one process measures
+# points of all shapes together (input and grid vertices, the report's area samples) from which
+# each shape's work runs in a worker process of its own: two sample shapes of 386 and 362 vertices
+# to ico:3 took 0.22 s in one process and 0.17 s in two, with the default samples
+PARALLEL_MIN_POINTS = 20_000
 MAX_ROUNDS = 64
 # refine to this fraction of max_error, so that the sampled distances, which can exceed the
 # estimate a little, rarely need another round
@@ -284,7 +287,6 @@ def remesh(
         return build_index(GS, GF) if samples > 0 else None  # without area samples the RMS needs every vertex
 
     def measure(report_only=False):
-        parallel = sum(len(V) + len(P[i]) for i, (V, _, _) in enumerate(shapes)) >= PARALLEL_MIN_POINTS
         index_grid = report_grid_index() if report_only else None
         results = parallel_map(lambda i: distances(i, P[i], index_grid), N, parallel,
                                done=lambda count: say("distance", count, N))
@@ -295,7 +297,8 @@ def remesh(
     # one shape per forked worker process (`parallel.parallel_map`); without refinement each does
     # all of its shape's work at once, locating and then the report's distances (a shape of 50k
     # vertices to ico:6: about 0.5 s of work), so that the processes are forked once
-    parallel = sum(len(V) for V, _, _ in shapes) + N * len(GS) >= PARALLEL_MIN_POINTS
+    grid_size = max(len(GS), max_vertices if refining else 0)
+    parallel = sum(len(V) for V, _, _ in shapes) + N * (grid_size + 2 * samples) >= PARALLEL_MIN_POINTS
     rounds, met, estimate, measured = 0, None, None, None
     if not refining:
         index_grid = report_grid_index()
