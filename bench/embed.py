@@ -196,7 +196,8 @@ def published_conformal(V, F):
     e1, e2 = P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]]
     X1, X2 = b - a, c - a
     det = (e1.real * e2.imag - e2.real * e1.imag)[:, None]
-    Ju, Jv = (X1 * e2.imag[:, None] - X2 * e1.imag[:, None]) / det, (X2 * e1.real[:, None] - X1 * e2.real[:, None]) / det
+    Ju = (X1 * e2.imag[:, None] - X2 * e1.imag[:, None]) / det
+    Jv = (X2 * e1.real[:, None] - X1 * e2.real[:, None]) / det
     E, G, Fm = (Ju * Ju).sum(axis=1), (Jv * Jv).sum(axis=1), (Ju * Jv).sum(axis=1)
     mu = (E - G + 2j * Fm) / (E + G + 2 * np.sqrt(np.maximum(E * G - Fm**2, 0.0)))
     # the linear Beltrami solver: div(A grad f) = 0 with A from mu, P1 elements on the plane P
