@@ -411,6 +411,34 @@ def test_work_in_worker_processes_equals_the_sequential_one(shapes, monkeypatch,
     assert ("locate", 3, 3) in events and ("distance", 3, 3) in events
 
 
+@pytest.mark.parametrize("grid, max_error", [("adaptive:2562", None), ("ico:2", 0.004)])
+def test_refinement_rounds_measure_anew_only_what_the_split_changed(spot, shapes, monkeypatch, grid, max_error):
+    """Each round carries the last round's measurements over the bisection (`_carried`) and
+    locates only new faces, new edges and the original's vertices in split faces: the same grids,
+    positions and figures bit for bit as measuring everything every round, with far fewer points
+    located."""
+    from multimorph.correspond import parallel
+
+    rm = sys.modules["multimorph.correspond.remesh"]
+    monkeypatch.setattr(parallel, "WORKERS", 1)  # in this process, where the counts are kept
+    V, F, S = spot
+    meshes, maps = [(V, F), shapes[0][1]], [S, shapes[1][1]]
+    located = []
+    real_locate, real_resample = rm.locate, rm.resample
+    monkeypatch.setattr(rm, "locate", lambda *a, **k: located.append(len(a[2])) or real_locate(*a, **k))
+    monkeypatch.setattr(rm, "resample", lambda *a, **k: located.append(len(a[3])) or real_resample(*a, **k))
+    ms_carried, carried = remesh(meshes, maps, grid=grid, max_error=max_error, samples=2000)
+    count_carried = sum(located)
+    located.clear()
+    monkeypatch.setattr(rm, "_carried", lambda known, touched, E_old, E_new: None)
+    ms_fresh, fresh = remesh(meshes, maps, grid=grid, max_error=max_error, samples=2000)
+    assert carried["refinement_rounds"] == fresh["refinement_rounds"] >= 3
+    assert np.array_equal(ms_carried.F, ms_fresh.F) and np.array_equal(ms_carried.P, ms_fresh.P)
+    for a, b in zip(carried["shapes"], fresh["shapes"]):
+        assert (a["hausdorff"], a["rms"]) == (b["hausdorff"], b["rms"])
+    assert count_carried < 0.6 * sum(located)
+
+
 def test_the_report_measures_vertices_from_their_bounds_with_the_same_figures(shapes):
     """The report measures the original's vertices only as far as their largest distance needs
     (bounds from the remesh point at each vertex's sphere position); its Hausdorff and RMS equal

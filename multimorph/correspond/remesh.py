@@ -152,21 +152,54 @@ def _vertex_gaps(GS, GF, P, shape, index_grid, candidates=CANDIDATES):
     return np.linalg.norm(V - interpolate(P, GF, gface, gbary), axis=1), gface
 
 
-def _face_errors(GS, GF, P, shape, index_map, index_grid, diag, E, FE):
+def _face_errors(GS, GF, P, shape, index_map, index_grid, diag, E, FE, known=None):
     """Error estimate (m_grid,) of each grid face for one shape, relative to its diagonal, and the
     length (e,) of every grid edge E (e, 2) on the surface, relative to the diagonal: the polyline
-    through the surface point at the edge's sphere midpoint. FE (m_grid, 3): the faces' edges."""
+    through the surface point at the edge's sphere midpoint. FE (m_grid, 3): the faces' edges.
+    Also what it measured, for the next round (`_carried`): the surface points (m_grid, 3) at the
+    faces' centroid directions and (e, 3) at the edges' midpoints, and each original vertex's grid
+    face and gap (n,) (`_vertex_gaps`). known: that tuple carried over the last bisection, with the
+    points of the first faces only, NaN rows for new edges and face -1 for vertices whose face was
+    split: only those are located and placed again."""
     V, F, S = shape
-    gap, gface = _vertex_gaps(GS, GF, P, shape, index_grid)
+    if known is None:
+        known = (np.zeros((0, 3)), np.full((len(E), 3), np.nan), np.full(len(V), -1), np.zeros(len(V)))
+    X_centroid, X_edge, gface, gap = (x.copy() for x in known)
+    redo = np.flatnonzero(gface < 0)
+    if redo.size:
+        gap[redo], gface[redo] = _vertex_gaps(GS, GF, P, (V[redo], None, S[redo]), index_grid)
     e_vertex = _face_max(gface, gap, len(GF))
-    centroid = normalize(GS[GF[:, 0]] + GS[GF[:, 1]] + GS[GF[:, 2]])
-    X = resample(V, F, S, centroid, index=index_map)
-    e_centroid = np.linalg.norm(X - P[GF].mean(axis=1), axis=1)
+    rest = GF[len(X_centroid):]
+    centroid = normalize(GS[rest[:, 0]] + GS[rest[:, 1]] + GS[rest[:, 2]])
+    X_centroid = np.concatenate([X_centroid, resample(V, F, S, centroid, index=index_map)])
+    e_centroid = np.linalg.norm(X_centroid - P[GF].mean(axis=1), axis=1)
     # edge midpoints: where a crease of the original crosses a grid edge
-    X = resample(V, F, S, normalize(GS[E[:, 0]] + GS[E[:, 1]]), index=index_map)
-    e_edge = np.linalg.norm(X - 0.5 * (P[E[:, 0]] + P[E[:, 1]]), axis=1)[FE].max(axis=1)
-    length = np.linalg.norm(P[E[:, 0]] - X, axis=1) + np.linalg.norm(X - P[E[:, 1]], axis=1)
-    return np.maximum(np.maximum(e_vertex, e_centroid), e_edge) / diag, length / diag
+    new = np.flatnonzero(np.isnan(X_edge[:, 0]))
+    X_edge[new] = resample(V, F, S, normalize(GS[E[new, 0]] + GS[E[new, 1]]), index=index_map)
+    e_edge = np.linalg.norm(X_edge - 0.5 * (P[E[:, 0]] + P[E[:, 1]]), axis=1)[FE].max(axis=1)
+    length = np.linalg.norm(P[E[:, 0]] - X_edge, axis=1) + np.linalg.norm(X_edge - P[E[:, 1]], axis=1)
+    errors = np.maximum(np.maximum(e_vertex, e_centroid), e_edge) / diag
+    return errors, length / diag, (X_centroid, X_edge, gface, gap)
+
+
+def _edge_keys(E) -> np.ndarray:
+    """One int64 per edge (e,) of E (e, 2), E[:, 0] < E[:, 1] < 2**31: sorted as `unique_edges` sorts."""
+    return E[:, 0] * (1 << 31) + E[:, 1]
+
+
+def _carried(known, touched, E_old, E_new):
+    """A shape's `_face_errors` measurements carried over `_bisect`: the faces not touched come
+    first in the new grid, in their order, and keep their centroid points and vertices; edges that
+    stay keep their midpoint points. touched (m_old,) bool; E_old, E_new: the grids' edges."""
+    X_centroid, X_edge, gface, gap = known
+    kept = ~touched
+    face = np.cumsum(kept) - 1
+    old, new = _edge_keys(E_old), _edge_keys(E_new)
+    at = np.searchsorted(old, new).clip(max=len(old) - 1)
+    found = old[at] == new
+    X = np.full((len(E_new), 3), np.nan)
+    X[found] = X_edge[at[found]]
+    return X_centroid[kept], X, np.where(kept[gface], face[gface], -1), gap
 
 
 def _zero_area_faces(P, GF, diag) -> int:
@@ -324,26 +357,27 @@ def remesh(
         for i, (Pi, sec) in enumerate(placed):
             P.append(Pi)
             seconds[i]["locate"] += sec
+        E, FE = unique_edges(GF)
+        known = [None] * N  # per shape, what the last round measured (`_face_errors`)
         while True:
             # cheap estimate first; the sampled distances only once the estimate is met
             index_grid = build_index(GS, GF)
-            E, FE = unique_edges(GF)
 
             def estimated(i):
                 # one job per shape and round: the grid points the last split added placed on the
-                # shape, then its error estimate (8 shapes of 50k vertices: 1.2 s per round in one
-                # process)
+                # shape, then its error estimate, measured anew only where the split changed the grid
                 t = time.perf_counter()
                 V, F, S = shapes[i]
                 new = resample(V, F, S, GS[len(P[i]):], index=indices[i]) if len(P[i]) < len(GS) else P[i][:0]
-                e, l = _face_errors(GS, GF, np.concatenate([P[i], new]), shapes[i], indices[i], index_grid, diag[i],
-                                    E, FE)
-                return new, e, l, time.perf_counter() - t
+                e, l, seen = _face_errors(GS, GF, np.concatenate([P[i], new]), shapes[i], indices[i], index_grid,
+                                          diag[i], E, FE, known[i])
+                return new, e, l, seen, time.perf_counter() - t
 
             err, length = np.zeros(len(GF)), np.zeros(len(E))
-            for i, (new, e, l, sec) in enumerate(parallel_map(estimated, N, parallel)):
+            for i, (new, e, l, seen, sec) in enumerate(parallel_map(estimated, N, parallel)):
                 P[i] = np.concatenate([P[i], new])
                 err, length = np.maximum(err, e), np.maximum(length, l)
+                known[i] = seen
                 seconds[i]["refine"] += sec
             # ties (equal lengths on every shape) go to the longer chord on the sphere
             length += 1e-9 * np.linalg.norm(GS[E[:, 0]] - GS[E[:, 1]], axis=1)
@@ -368,7 +402,10 @@ def remesh(
             split = _limit_marks(GS, GF, order, budget, E, FE, length)
             if split is None:
                 break
+            touched = split[3][FE].any(axis=1)
             GS, GF = _bisect(GS, GF, *split)  # the next round places the new vertices
+            E_old, (E, FE) = E, unique_edges(GF)
+            known = [_carried(k, touched, E_old, E) for k in known]
             rounds += 1
             say("refine", rounds, 0)
         met = None if max_error is None else bool(met)
