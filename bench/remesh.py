@@ -5,7 +5,7 @@ radially by a smooth r(direction)), whose radial projection S = V / |V| is an ex
 so they measure the remesh stage alone. The accuracy table embeds real meshes and aspect-10
 samples by the default method and remeshes each on the uniform icosphere and on the adaptive
 grid with the same vertex count. The time table takes 8 sample meshes of ~50k vertices through
-make_compatible to ico:6. Goals (issue 4): location <= 0.2 s per mesh for 40,962 grid points;
+make_compatible to ico:6, and remeshes their aligned maps at the default grid too. Goals (issue 4): location <= 0.2 s per mesh for 40,962 grid points;
 Hausdorff <= 0.5 % of the diagonal at 10,242 vertices on smooth meshes, <= 1 % on hammer and
 aspect-10 shapes, <= 0.25 % / 0.5 % at 40,962; 8 x 50k vertices to ico:6 in <= 20 s with
 embedding, <= 3 s without (medians of --runs runs, default 3).
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multimorph.correspond.grids import icosphere, normalize, uv_sphere
+from multimorph.correspond.grids import DEFAULT_GRID, icosphere, normalize, uv_sphere
 from multimorph.correspond.locate import build_index, locate
 from multimorph.correspond.remesh import remesh
 from multimorph.samples import random_sphere, star
@@ -198,7 +198,7 @@ def bench_time(quick=False, runs=TIME_RUNS):
     done, conformal, conformal_aligned = embed_for_alignment(meshes, names)
     maps = [S for S, _ in done]
     G = icosphere(6)[0]
-    t_align, t_remesh, t_locate = [], [], []
+    t_align, t_remesh, t_locate, t_default = [], [], [], []
     for _ in range(runs):
         t = time.perf_counter()
         aligned = align_for_remesh(meshes, maps, conformal=conformal, conformal_aligned=conformal_aligned)
@@ -206,6 +206,9 @@ def bench_time(quick=False, runs=TIME_RUNS):
         t = time.perf_counter()
         remesh(meshes, aligned, grid="ico:6")
         t_remesh.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        remesh(meshes, aligned, grid=DEFAULT_GRID)
+        t_default.append(time.perf_counter() - t)
         t = time.perf_counter()
         for (V, F), S in zip(meshes, aligned):
             resample(V, F, S, G, index=build_index(S, F))
@@ -216,6 +219,8 @@ def bench_time(quick=False, runs=TIME_RUNS):
           f"all grid points alone, one mesh after another: {np.median(t_locate):.2f}); goal <= {GOAL_WITHOUT:.0f} s "
           f"for 8: {_verdict(np.median(without), GOAL_WITHOUT, count)}")
     print(f"  point location: {np.median(t_locate) / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
+    print(f"  remesh at the default grid {DEFAULT_GRID} (refined where the shapes need it), given the aligned maps: "
+          f"{_spread(t_default)} (no goal)")
 
 
 if __name__ == "__main__":
