@@ -310,19 +310,23 @@ def remesh(
         Pi = V.copy() if g.template == i else resample(V, F, S, GS, index=indices[i])
         return Pi, time.perf_counter() - t
 
-    def distances(i, Pi, index_grid):
-        # index_grid given: for the report alone, the vertices' bounds spare most of their distances
+    def distances(i, Pi, index_grid, gaps=None):
+        # index_grid or the gaps given: for the report alone, the vertices' bounds spare most of
+        # their distances
         t = time.perf_counter()
-        gaps = None if index_grid is None else _vertex_gaps(GS, GF, Pi, shapes[i], index_grid, candidates=1)[0]
+        if gaps is None and index_grid is not None:
+            gaps = _vertex_gaps(GS, GF, Pi, shapes[i], index_grid, candidates=1)[0]
         return _sampled(shapes[i], Pi, GF, samples, gaps), time.perf_counter() - t
 
     def report_grid_index():
         return build_index(GS, GF) if samples > 0 else None  # without area samples the RMS needs every vertex
 
-    def measure(report_only=False):
-        index_grid = report_grid_index() if report_only else None
-        results = parallel_map(lambda i: distances(i, P[i], index_grid), N, parallel,
-                               done=lambda count: say("distance", count, N))
+    def measure(report_only=False, gaps=None):
+        """The sampled distances of every shape; report_only: for the report, from the vertices'
+        bounds, which gaps (N arrays (n_i,), `_vertex_gaps`) give if known."""
+        index_grid = report_grid_index() if report_only and gaps is None else None
+        results = parallel_map(lambda i: distances(i, P[i], index_grid, None if gaps is None else gaps[i]), N,
+                               parallel, done=lambda count: say("distance", count, N))
         for i, (_, sec) in enumerate(results):
             seconds[i]["distance"] += sec
         return [r for r, _ in results]
@@ -332,7 +336,7 @@ def remesh(
     # vertices to ico:6: about 0.5 s of work), so that the processes are forked once
     grid_size = max(len(GS), max_vertices if refining else 0)
     parallel = sum(len(V) for V, _, _ in shapes) + N * (grid_size + 2 * samples) >= PARALLEL_MIN_POINTS
-    rounds, met, estimate, measured = 0, None, None, None
+    rounds, met, estimate, measured, gaps = 0, None, None, None, None
     if not refining:
         index_grid = report_grid_index()
 
@@ -410,9 +414,11 @@ def remesh(
             say("refine", rounds, 0)
         met = None if max_error is None else bool(met)
         zero_area = [_zero_area_faces(P[i], GF, diag[i]) for i in range(N)]
+        # the last round estimated the final grid: its vertex gaps bound the report's distances
+        gaps = [k[3] for k in known]
 
     if measured is None:
-        measured = measure(report_only=True)
+        measured = measure(report_only=True, gaps=gaps)
     morphset = MorphSet(names, GF, np.stack(P))
     entries = []
     for i, (V, F, S) in enumerate(shapes):
