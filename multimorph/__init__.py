@@ -1,6 +1,7 @@
 """multimorph: blend many 3D triangle meshes of different connectivity into one, by weights."""
 
 from . import samples
+from .correspond.compatible import make_compatible
 from .correspond.morphset import MorphSet, load_morphset, save_morphset
 from .errors import MeshFormatError, MeshTopologyError, MultimorphError
 from .mesh.check import inspect, require_sphere_topology
@@ -19,6 +20,7 @@ __all__ = [
     "repair",
     "samples",
     "embed",
+    "make_compatible",
     "MorphSet",
     "load_morphset",
     "save_morphset",

@@ -279,6 +279,22 @@ def test_morphset_save_load_roundtrip(tmp_path, shapes):
     assert np.array_equal(back.F, ms.F) and np.array_equal(back.P, ms.P)
 
 
+def test_the_package_makes_a_compatible_set_from_meshes_alone(tmp_path):
+    """The README's Python flow: multimorph.make_compatible from plain (V, F) pairs of different
+    connectivity to one MorphSet, which save_morphset and load_morphset carry exactly."""
+    import multimorph
+
+    meshes = [make("cube"), make("sphere"), make("cylinder")]
+    assert len({len(V) for V, _ in meshes}) == 3
+    ms, report = multimorph.make_compatible(meshes, ["cube", "sphere", "cylinder"], grid="ico:3")
+    assert ms.names == ["cube", "sphere", "cylinder"] and ms.P.shape == (3, 642, 3)
+    assert_watertight_outward(ms.P, ms.F)
+    assert [s["name"] for s in report["shapes"]] == ms.names and all(s["hausdorff"] < 0.05 for s in report["shapes"])
+    multimorph.save_morphset(tmp_path / "set", ms, report=report)
+    back = multimorph.load_morphset(tmp_path / "set")
+    assert back.names == ms.names and np.array_equal(back.F, ms.F) and np.array_equal(back.P, ms.P)
+
+
 def test_morphset_manifest_order_is_kept(tmp_path):
     S, F = icosphere(1)
     ms = MorphSet(["zeta", "alpha"], F, np.stack([S, 2 * S]))
