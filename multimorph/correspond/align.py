@@ -103,10 +103,7 @@ FIELD_CLIP = (-4.0, 8.0)
 # a field's area-weighted spread that makes it usable: area maps measured 0.001-0.08 (50k-vertex
 # samples, spot, bunny), conformal maps 0.27 (cube, 50k) to 3.5; a sphere's conformal map ~0
 FIELD_MIN_SPREAD = 0.2
-# vertices of all shapes together from which per-shape steps run on all cores: the alignment of
-# spot, bunny, armadillo and hand_closed (28.8k) took 0.27 s in one process, 0.21 s in two; of
-# spot and bunny alone (6.2k), 0.10 s in one and 0.12 s in two
-PARALLEL_MIN_VERTICES = 20_000
+PARALLEL_MIN_VERTICES = 100_000  # vertices of all shapes together from which per-shape steps run on all cores
 SPHERE_TOLERANCE = 1e-3  # relative radial spread below which a shape is a round sphere
 FIELD_ROTATIONS = 4096
 FIELD_COARSE_LEVEL = 2  # icosphere levels of the coarse and fine search grids (162, 642 points)
