@@ -57,7 +57,7 @@ demo: $(STAMP)
 	$(VENV)/bin/multimorph samples -o $(DEMO)/samples --resolution 24
 	$(VENV)/bin/multimorph info $(DEMO)/samples/cube.obj $(DEMO)/samples/sphere.obj $(DEMO)/samples/cylinder.obj
 	$(VENV)/bin/multimorph remesh $(DEMO)/samples/cube.obj $(DEMO)/samples/sphere.obj $(DEMO)/samples/cylinder.obj \
-		--grid adaptive:2562 -o $(DEMO)/set
+		-o $(DEMO)/set
 	$(VENV)/bin/multimorph blend $(DEMO)/set --weights 30%,20%,50% --method weighted -o $(DEMO)/blend-30-20-50.obj
 	$(VENV)/bin/multimorph blend $(DEMO)/set --point 0,0 --method weighted -o $(DEMO)/blend-centre.obj
 	$(VENV)/bin/multimorph render $(DEMO)/blend-30-20-50.obj -o $(DEMO)/blend-30-20-50.png
