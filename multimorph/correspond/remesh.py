@@ -406,7 +406,7 @@ def remesh(
             split = _limit_marks(GS, GF, order, budget, E, FE, length)
             if split is None:
                 break
-            touched = split[3][FE].any(axis=1)
+            touched = split[-1][FE].any(axis=1)  # the faces with a split edge, which _bisect replaces
             GS, GF = _bisect(GS, GF, *split)  # the next round places the new vertices
             E_old, (E, FE) = E, unique_edges(GF)
             known = [_carried(k, touched, E_old, E) for k in known]
