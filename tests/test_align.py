@@ -473,6 +473,25 @@ def test_parallel_map_matches_the_loop_and_passes_errors_back(monkeypatch):
         parallel.parallel_map(fail, 5)
 
 
+def test_parallel_map_hands_out_the_largest_jobs_first_and_keeps_the_index_order():
+    """With sizes, the two largest of four jobs start first on two workers (each job sleeps, so the
+    other two wait for a free worker); the results come back in index order all the same."""
+    import time
+
+    from multimorph.correspond import parallel
+
+    def job(k):
+        start = time.monotonic()
+        time.sleep(0.5)  # far longer than a worker takes to start
+        return k, start
+
+    for sizes, first in (([1, 2, 3, 4], {2, 3}), ([4, 3, 2, 1], {0, 1}), ([3, 1, 4, 2], {0, 2})):
+        out = parallel.parallel_map(job, 4, workers=2, sizes=sizes)
+        assert [k for k, _ in out] == [0, 1, 2, 3]
+        starts = [t for _, t in out]
+        assert max(starts[k] for k in first) < min(starts[k] for k in set(range(4)) - first)
+
+
 def test_alignment_in_worker_processes_equals_the_sequential_one(spot, monkeypatch):
     V, F, S = spot
     Q = Rotation.random(random_state=8).as_matrix()

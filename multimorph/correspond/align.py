@@ -1292,7 +1292,7 @@ def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conf
                     p, f = (np.zeros(6), assist.fields[0]) if k == 0 else assist.rotation(k, X)
                     return _moved_map(X, meshes[k][1], p, names[k]), f
 
-                out, fields = zip(*parallel_map(moved, len(maps), _parallel(meshes)))
+                out, fields = zip(*parallel_map(moved, len(maps), _parallel(meshes), sizes=[len(V) for V, _ in meshes]))
                 return _finished(meshes, list(out), list(fields), mode, landmarks, names)
         maps = parallel_map(conditioned, len(given), _parallel(meshes))
         if conformal is None or not ASSIST:

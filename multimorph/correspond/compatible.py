@@ -57,7 +57,8 @@ def embed_all(meshes, names, method=DEFAULT_METHOD, workers=None, progress=None,
     parallel = sum(len(V) for V, _ in meshes) >= PARALLEL_MIN_VERTICES
     first, total = counted[0], counted[1] or len(jobs)
     done = (lambda count: progress("embed", first + count, total)) if progress else None
-    return parallel_map(lambda i: _embed_job(jobs[i]), len(jobs), parallel=parallel, done=done, workers=workers)
+    return parallel_map(lambda i: _embed_job(jobs[i]), len(jobs), parallel=parallel, done=done, workers=workers,
+                        sizes=[len(V) for V, _ in meshes])
 
 
 def embed_for_alignment(meshes, names, method=DEFAULT_METHOD, align=DEFAULT_MODE, workers=None, progress=None):

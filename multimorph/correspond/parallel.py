@@ -31,10 +31,12 @@ def _run(i):
     return _JOB(i)
 
 
-def parallel_map(fn, n: int, parallel: bool = True, done=None, workers: int | None = None) -> list:
+def parallel_map(fn, n: int, parallel: bool = True, done=None, workers: int | None = None, sizes=None) -> list:
     """[fn(0), ..., fn(n - 1)], in forked worker processes when parallel, n > 1, more than one core
     and fork exist (else in this process). done: called as done(count) after each result;
-    workers: at most this many processes (default WORKERS, else one per core)."""
+    workers: at most this many processes (default WORKERS, else one per core); sizes: (n,) how
+    much work each job is, roughly: the largest are handed out first, so that a long job does not
+    start last while the other workers wait (the results stay in index order)."""
     global _JOB
     workers = min(n, workers or WORKERS or os.cpu_count() or 1)
     if not parallel or workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
@@ -50,10 +52,11 @@ def parallel_map(fn, n: int, parallel: bool = True, done=None, workers: int | No
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
                                  initializer=_worker_init) as pool:
-            futures = [pool.submit(_run, i) for i in range(n)]
-            for count, _ in enumerate(as_completed(futures)):
+            order = range(n) if sizes is None else sorted(range(n), key=lambda i: -sizes[i])
+            futures = {i: pool.submit(_run, i) for i in order}
+            for count, _ in enumerate(as_completed(futures.values())):
                 if done:
                     done(count + 1)
-            return [f.result() for f in futures]
+            return [futures[i].result() for i in range(n)]
     finally:
         _JOB = None

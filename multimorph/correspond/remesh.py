@@ -326,7 +326,7 @@ def remesh(
         bounds, which gaps (N arrays (n_i,), `_vertex_gaps`) give if known."""
         index_grid = report_grid_index() if report_only and gaps is None else None
         results = parallel_map(lambda i: distances(i, P[i], index_grid, None if gaps is None else gaps[i]), N,
-                               parallel, done=lambda count: say("distance", count, N))
+                               parallel, done=lambda count: say("distance", count, N), sizes=sizes)
         for i, (_, sec) in enumerate(results):
             seconds[i]["distance"] += sec
         return [r for r, _ in results]
@@ -336,6 +336,7 @@ def remesh(
     # vertices to ico:6: about 0.5 s of work), so that the processes are forked once
     grid_size = max(len(GS), max_vertices if refining else 0)
     parallel = sum(len(V) for V, _, _ in shapes) + N * (grid_size + 2 * samples) >= PARALLEL_MIN_POINTS
+    sizes = [len(V) for V, _, _ in shapes]  # the largest shapes first
     rounds, met, estimate, measured, gaps = 0, None, None, None, None
     if not refining:
         index_grid = report_grid_index()
@@ -349,7 +350,8 @@ def remesh(
             say("distance", count, N)
 
         P, measured, zero_area = [], [], []
-        for i, (Pi, sec, result, sec_distance, zero) in enumerate(parallel_map(both, N, parallel, done=done)):
+        results = parallel_map(both, N, parallel, done=done, sizes=sizes)
+        for i, (Pi, sec, result, sec_distance, zero) in enumerate(results):
             P.append(Pi)
             measured.append(result)
             zero_area.append(zero)
@@ -357,7 +359,7 @@ def remesh(
             seconds[i]["distance"] += sec_distance
     else:
         P = []
-        placed = parallel_map(place, N, parallel, done=lambda count: say("locate", count, N))
+        placed = parallel_map(place, N, parallel, done=lambda count: say("locate", count, N), sizes=sizes)
         for i, (Pi, sec) in enumerate(placed):
             P.append(Pi)
             seconds[i]["locate"] += sec
@@ -378,7 +380,7 @@ def remesh(
                 return new, e, l, seen, time.perf_counter() - t
 
             err, length = np.zeros(len(GF)), np.zeros(len(E))
-            for i, (new, e, l, seen, sec) in enumerate(parallel_map(estimated, N, parallel)):
+            for i, (new, e, l, seen, sec) in enumerate(parallel_map(estimated, N, parallel, sizes=sizes)):
                 P[i] = np.concatenate([P[i], new])
                 err, length = np.maximum(err, e), np.maximum(length, l)
                 known[i] = seen
