@@ -1023,7 +1023,11 @@ def field_params(meshes, maps, return_fields=False):
         pick = np.linspace(0, len(S) - 1, min(len(S), FIELD_FIT_POINTS)).astype(np.int64)
         return fit_mobius(S[pick], target[pick])
 
-    out = parallel_map(params, len(meshes), big)
+    # a rotation search costs about 0.3 s whatever the shape's size: two of them pay for the workers
+    # (spot, bunny, armadillo and hand_closed, 28.8k vertices: conformal_starts 1.27-1.38 s in one
+    # process, 1.05-1.10 s in two)
+    searches = sum(1 for k in range(len(meshes)) if k != ref and usable[k])
+    out = parallel_map(params, len(meshes), big or searches >= 2)
     return (out, [f for _, _, f in fields]) if return_fields else out
 
 
