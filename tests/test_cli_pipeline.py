@@ -132,6 +132,30 @@ def test_a_set_far_out_of_the_float_range_is_the_set_of_its_shapes_scaled():
         make_compatible([meshes[0], (meshes[1][0] * 1e-160, meshes[1][1])], ["spot", "bunny"], grid="ico:3")
 
 
+@pytest.mark.parametrize("exponent", [-600, 600])
+def test_remesh_merge_and_hausdorff_called_directly_work_far_out_of_the_float_range(exponent):
+    """remesh, merge and hausdorff on spot and the bunny scaled by 2**-600 or 2**600 give the
+    unscaled results scaled: the same positions and diagonals times the scale, the same relative
+    distances. Before, 2**-600 reported Hausdorff distances of 0 and 2**600 ended in a ValueError."""
+    from multimorph.correspond.align import align_for_remesh
+    from multimorph.correspond.merge import merge
+    from multimorph.correspond.remesh import remesh
+    from multimorph.mesh.distance import hausdorff
+
+    meshes = [multimorph.read(MESHES / "genus0" / f"{name}.obj") for name in ("spot", "bunny")]
+    maps = align_for_remesh(meshes, [multimorph.embed(V, F) for V, F in meshes])
+    scaled = [(np.ldexp(V, exponent), F) for V, F in meshes]
+    for run in (lambda m: remesh(m, maps, grid="ico:3", samples=2000), lambda m: merge(m, maps, samples=2000)):
+        (ms, report), (far, far_report) = run(meshes), run(scaled)
+        np.testing.assert_array_equal(far.F, ms.F)
+        np.testing.assert_array_equal(far.P, np.ldexp(ms.P, exponent))
+        for a, b in zip(far_report["shapes"], report["shapes"]):
+            assert a["diagonal"] == np.ldexp(b["diagonal"], exponent) > 0
+            assert (a["hausdorff"], a["rms"]) == (b["hausdorff"], b["rms"]) and b["hausdorff"] > 0
+    h, rms = hausdorff(*meshes[0], *meshes[1], samples=2000)
+    assert hausdorff(*scaled[0], *scaled[1], samples=2000) == (np.ldexp(h, exponent), np.ldexp(rms, exponent))
+
+
 def test_embedding_in_worker_processes_gives_the_serial_maps(monkeypatch):
     from multimorph.correspond import compatible
 

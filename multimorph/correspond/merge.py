@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import MultimorphError
 from ..mesh.distance import directed_distances, summarize_distances
-from ..mesh.measure import corner_products, cross
+from ..mesh.measure import corner_products, cross, safe_exponent
 from . import overlay as ov
 from .grids import check_shapes, normalize
 from .morphset import MorphSet
@@ -236,10 +236,13 @@ def merge(
     if not (np.isfinite(tau) and tau >= 0):
         raise MultimorphError(f"merge: tau must be a non-negative number of radians, got {tau!r}")
     names, meshes, maps = _check_inputs(meshes, maps, names)
+    # as in `remesh`: far out of the float range's middle, worked on scaled by a power of two
+    scale = safe_exponent(*(V for V, _ in meshes))
+    meshes = [(np.ldexp(V, scale), F) for V, F in meshes]
     say = progress or (lambda stage, done, total: None)
     t_check = time.perf_counter() - t_start
     sm = supermesh(meshes, maps, strategy, int(workers), float(tau), progress)
-    morphset = MorphSet(names, sm.F, sm.P)
+    morphset = MorphSet(names, sm.F, np.ldexp(sm.P, -scale))
     n = sm.P.shape[1]
     kinds = sm.labels[:, :, 0]
     lengths = [great_arc_length(S, F) for S, (_, F) in zip(maps, meshes)]
@@ -263,7 +266,7 @@ def merge(
                 "name": name,
                 "input_vertices": int(len(V)),
                 "input_faces": int(len(F)),
-                "diagonal": diag,
+                "diagonal": float(np.ldexp(diag, -scale)),
                 "hausdorff": None if h is None else h / diag,
                 "rms": None if rms is None else rms / diag,
                 "all_vertices_present": bool(present.all()),

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import MultimorphError
 from ..mesh.distance import directed_distances, summarize_distances, vertex_max_and_samples
-from ..mesh.measure import face_areas
+from ..mesh.measure import face_areas, safe_exponent
 from .grids import DEFAULT_GRID, check_shapes, normalize, parse_grid, unique_edges
 from .locate import CANDIDATES, build_index, locate
 from .morphset import MorphSet
@@ -279,6 +279,10 @@ def remesh(
     {locate, refine, distance}."""
     t_start = time.perf_counter()
     names, shapes = _check_inputs(meshes, maps, names)
+    # shapes far out of the float range's middle are worked on scaled by a power of two (exact,
+    # and the maps do not depend on scale); positions and diagonals go back in their own units
+    scale = safe_exponent(*(V for V, _, _ in shapes))
+    shapes = [(np.ldexp(V, scale), F, S) for V, F, S in shapes]
     N = len(shapes)
     say = progress or (lambda stage, done, total: None)
     diag = [float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) or 1.0 for V, _, _ in shapes]
@@ -421,7 +425,7 @@ def remesh(
 
     if measured is None:
         measured = measure(report_only=True, gaps=gaps)
-    morphset = MorphSet(names, GF, np.stack(P))
+    morphset = MorphSet(names, GF, np.ldexp(np.stack(P), -scale))
     entries = []
     for i, (V, F, S) in enumerate(shapes):
         h, rms, _ = measured[i]
@@ -434,7 +438,7 @@ def remesh(
                 "faces": int(len(GF)),
                 "hausdorff": h / diag[i],
                 "rms": rms / diag[i],
-                "diagonal": diag[i],
+                "diagonal": float(np.ldexp(diag[i], -scale)),
                 "zero_area_faces": zero_area[i],
                 "seconds": {k: round(v, 4) for k, v in seconds[i].items()},
             }

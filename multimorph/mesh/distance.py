@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .measure import cross
+from .measure import cross, safe_exponent
 
 NEIGHBOURS = 8  # nearest pieces (in 4-d) per point searched at once; points whose answer lies farther go to `_within`
 REACH = 1.5  # the nearest pieces are searched within this many R
@@ -469,7 +469,12 @@ def hausdorff(V1, F1, V2, F2, samples: int = 20000, seed: int = 0) -> tuple[floa
     Each mesh is sampled at its vertices plus `samples` area-uniform points, and every sample's
     exact distance to the other mesh is taken. Hausdorff is the largest of all (a lower bound of
     the true value that converges with `samples`); RMS is sqrt of the mean of the squared distances
-    of the area-uniform samples of both directions (of the vertices if samples is 0)."""
+    of the area-uniform samples of both directions (of the vertices if samples is 0). Meshes far
+    out of the float range's middle, whose squared distances would overflow or underflow, are
+    measured scaled by a power of two (exact)."""
+    scale = safe_exponent(V1, V2)
+    V1, V2 = np.ldexp(np.asarray(V1, dtype=np.float64), scale), np.ldexp(np.asarray(V2, dtype=np.float64), scale)
     d12 = directed_distances(V1, F1, V2, F2, samples, seed)[0]
     d21 = directed_distances(V2, F2, V1, F1, samples, seed)[0]
-    return summarize_distances(d12, len(V1), d21, len(V2))
+    h, rms = summarize_distances(d12, len(V1), d21, len(V2))
+    return float(np.ldexp(h, -scale)), float(np.ldexp(rms, -scale))
