@@ -133,18 +133,26 @@ def test_a_set_far_out_of_the_float_range_is_the_set_of_its_shapes_scaled():
 
 
 @pytest.mark.parametrize("exponent", [-600, 600])
-def test_remesh_merge_and_hausdorff_called_directly_work_far_out_of_the_float_range(exponent):
-    """remesh, merge and hausdorff on spot and the bunny scaled by 2**-600 or 2**600 give the
-    unscaled results scaled: the same positions and diagonals times the scale, the same relative
-    distances. Before, 2**-600 reported Hausdorff distances of 0 and 2**600 ended in a ValueError."""
+def test_align_remesh_merge_and_hausdorff_called_directly_work_far_out_of_the_float_range(exponent):
+    """align_for_remesh, remesh, merge and hausdorff on spot and the bunny scaled by 2**-600 or
+    2**600 give the unscaled results scaled: the same maps and rotations, translations, positions
+    and diagonals times the scale, the same relative distances. Before, the alignment ended in a
+    ZeroDivisionError at 2**-600, remesh reported Hausdorff distances of 0 there, and remesh and
+    merge ended in a ValueError at 2**600."""
     from multimorph.correspond.align import align_for_remesh
     from multimorph.correspond.merge import merge
     from multimorph.correspond.remesh import remesh
     from multimorph.mesh.distance import hausdorff
 
     meshes = [multimorph.read(MESHES / "genus0" / f"{name}.obj") for name in ("spot", "bunny")]
-    maps = align_for_remesh(meshes, [multimorph.embed(V, F) for V, F in meshes])
     scaled = [(np.ldexp(V, exponent), F) for V, F in meshes]
+    embedded = [multimorph.embed(V, F) for V, F in meshes]
+    maps, motions = align_for_remesh(meshes, embedded, return_motions=True)
+    far_maps, far_motions = align_for_remesh(scaled, embedded, return_motions=True)
+    for S, T, (R, t), (Q, u) in zip(maps, far_maps, motions, far_motions):
+        np.testing.assert_array_equal(T, S)
+        np.testing.assert_array_equal(Q, R)
+        np.testing.assert_array_equal(u, np.ldexp(t, exponent))
     for run in (lambda m: remesh(m, maps, grid="ico:3", samples=2000), lambda m: merge(m, maps, samples=2000)):
         (ms, report), (far, far_report) = run(meshes), run(scaled)
         np.testing.assert_array_equal(far.F, ms.F)

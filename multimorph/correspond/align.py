@@ -52,7 +52,7 @@ from scipy.spatial.transform import Rotation
 
 from ..mesh.laplacian import adjacency, vertex_areas
 from ..errors import MultimorphError
-from ..mesh.measure import cross
+from ..mesh.measure import cross, safe_exponent
 from ..sphere.quality import orientation  # det[a, b, c], accurate on tiny triangles; re-exported
 from .grids import normalize, plain_orientation
 from .locate import barycentric, build_index, locate
@@ -1265,13 +1265,16 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     conformal: optional conformal maps of the shapes when `maps` are not conformal (area maps):
     auto alignment then goes through them (`assisted_params`) instead of the maps' own fields;
     conformal_aligned: those are aligned already (`conformal_starts`)."""
+    # shapes far out of the float range's middle are aligned scaled by a power of two (exact;
+    # their areas would underflow), and the motions' translations given back in their units
+    scale = safe_exponent(*(V for V, _ in meshes))
+    meshes = [(np.ldexp(np.asarray(V, np.float64), scale), np.asarray(F, np.int64)) for V, F in meshes]
     maps = _align_for_remesh(meshes, maps, mode, landmarks, names, conformal, conformal_aligned)
     if not return_motions:
         return maps
-    meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
     if mode == "none" or len(meshes) == 1:
         return maps, [(np.eye(3), np.zeros(3)) for _ in meshes]
-    return maps, rigid_motion(meshes, maps)
+    return maps, [(R, np.ldexp(t, -scale)) for R, t in rigid_motion(meshes, maps)]
 
 
 def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conformal_aligned=False):
