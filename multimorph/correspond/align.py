@@ -1043,7 +1043,10 @@ def conformal_starts(meshes, conformal) -> list[np.ndarray] | None:
     from the true correspondence: 8.0 % with area maps from their own starts, 4.8 % from these),
     where area maps from starts made shape by shape differ by more than any rotation undoes.
     None entries where a map cannot be moved; None if the fields cannot align them.
-    meshes: N pairs (V_i, F_i)."""
+    meshes: N pairs (V_i, F_i), scaled by a power of two where far out of the float range (as in
+    `align_for_remesh`: their areas would underflow)."""
+    scale = safe_exponent(*(V for V, _ in meshes))
+    meshes = [(np.ldexp(np.asarray(V, np.float64), scale), F) for V, F in meshes]
     big = _parallel(meshes)
     try:
         C = parallel_map(lambda k: condition_map(stable_normalize(conformal[k]), meshes[k][1]), len(meshes), big)
@@ -1280,7 +1283,6 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
 def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conformal_aligned=False):
     if mode not in MODES:
         raise MultimorphError(f"align: unknown mode '{mode}'; use one of {', '.join(MODES)}")
-    meshes = [(np.asarray(V, np.float64), np.asarray(F, np.int64)) for V, F in meshes]
     if mode == "none" and landmarks is None:
         return [stable_normalize(S) for S in maps]
     names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)

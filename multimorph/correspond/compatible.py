@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import MultimorphError
 from ..mesh.check import require_sphere_topology
 from ..mesh.io import read
-from ..mesh.measure import SAFE_RANGE, safe_exponent
+from ..mesh.measure import SAFE_RANGE
 from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh, conformal_starts
@@ -122,10 +122,8 @@ def make_compatible(
         raise MultimorphError("at least two shapes are needed to make a compatible set")
     seconds = {}
     start = time.perf_counter()
-    # shapes far out of the float range's middle are worked on scaled by a power of two (exact),
-    # the positions, motions and diagonals given back in their own units
-    k = safe_exponent(*(V for V, _ in meshes))
-    meshes = [(np.ldexp(np.asarray(V, dtype=np.float64), k), F) for V, F in meshes]
+    # every stage works on shapes far out of the float range's middle scaled by a power of two
+    # (`measure.safe_exponent`), which needs the set's shapes in similar units
     _require_similar_units(meshes, names)
     embedded, conformal, aligned = embed_for_alignment(meshes, names, method=embed_method, align=align,
                                                        workers=workers, progress=progress)
@@ -151,11 +149,6 @@ def make_compatible(
 
         morphset, report = merge(meshes, maps, names=names, strategy=strategy or DEFAULT_STRATEGY, progress=progress)
     seconds[correspond] = time.perf_counter() - start
-    if k:
-        morphset = MorphSet(morphset.names, morphset.F, np.ldexp(morphset.P, -k))
-        motions = [(R, np.ldexp(t, -k)) for R, t in motions]
-        for shape in report["shapes"]:
-            shape["diagonal"] = float(np.ldexp(shape["diagonal"], -k))
     report["embedding"] = [{"name": name, **info} for name, (_, info) in zip(names, embedded)]
     report["motions"] = [
         {"name": name, "rotation": R.tolist(), "translation": t.tolist()} for name, (R, t) in zip(names, motions)

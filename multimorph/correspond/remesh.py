@@ -87,7 +87,7 @@ def refine(S, F, marked) -> tuple[np.ndarray, np.ndarray]:
     S = np.asarray(S, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     split = _split_edges(S, F, marked)
-    return _bisect(S, F, *split)
+    return _bisect(S, F, *split)[:2]
 
 
 def _split_edges(S, F, marked, E=None, FE=None, length=None):
@@ -106,6 +106,8 @@ def _split_edges(S, F, marked, E=None, FE=None, length=None):
 
 
 def _bisect(S, F, E, FE, local, split):
+    """S, F bisected at the `split` edges (`_split_edges`), and the old faces touched (m,) bool: the
+    faces not touched come first in the new F, in their order."""
     mid = np.full(len(E), -1, dtype=np.int64)
     mid[split] = len(S) + np.arange(int(split.sum()))
     S = np.concatenate([S, normalize(S[E[split, 0]] + S[E[split, 1]])])
@@ -127,7 +129,7 @@ def _bisect(S, F, E, FE, local, split):
         np.stack([m, b, r], axis=1)[s1],
         np.stack([m, r, c], axis=1)[s1],
     ]
-    return S, np.concatenate(parts)
+    return S, np.concatenate(parts), touched
 
 
 def _check_inputs(meshes, maps, names):
@@ -412,8 +414,7 @@ def remesh(
             split = _limit_marks(GS, GF, order, budget, E, FE, length)
             if split is None:
                 break
-            touched = split[-1][FE].any(axis=1)  # the faces with a split edge, which _bisect replaces
-            GS, GF = _bisect(GS, GF, *split)  # the next round places the new vertices
+            GS, GF, touched = _bisect(GS, GF, *split)  # the next round places the new vertices
             E_old, (E, FE) = E, unique_edges(GF)
             known = [_carried(k, touched, E_old, E) for k in known]
             rounds += 1
