@@ -1,16 +1,17 @@
 """Benchmark of compatible remeshing: point location speed and accuracy on the common grids.
 
-Four tables. Location and synthetic accuracy use star-shaped shapes (sphere vertices moved
+Five tables. Location and synthetic accuracy use star-shaped shapes (sphere vertices moved
 radially by a smooth r(direction)), whose radial projection S = V / |V| is an exact sphere map,
 so they measure the remesh stage alone. The accuracy table embeds real meshes and aspect-10
 samples by the default method and remeshes each on the uniform icosphere and on the adaptive
-grid with the same vertex count. The time table takes 8 sample meshes of ~50k vertices through
+grid with the same vertex count. The creases table remeshes shapes with sharp edges with the
+grid's vertices moved onto their creases (the default, features 60) and without (0). The time table takes 8 sample meshes of ~50k vertices through
 make_compatible to ico:6, and remeshes their aligned maps at the default grid too. Goals (issue 4): location <= 0.2 s per mesh for 40,962 grid points;
 Hausdorff <= 0.5 % of the diagonal at 10,242 vertices on smooth meshes, <= 1 % on hammer and
 aspect-10 shapes, <= 0.25 % / 0.5 % at 40,962; 8 x 50k vertices to ico:6 in <= 20 s with
 embedding, <= 3 s without (medians of --runs runs, default 3).
 
-    nice .venv/bin/python bench/remesh.py [--quick] [--only location|synthetic|accuracy|time] [--runs K]
+    nice .venv/bin/python bench/remesh.py [--quick] [--only location|synthetic|accuracy|creases|time] [--runs K]
 """
 
 from __future__ import annotations
@@ -141,6 +142,52 @@ def bench_real_meshes(quick=False):
               f"({'meets' if ha <= goal else 'misses'})")
 
 
+CREASE_SHAPES = ("cube", "cylinder", "prism", "glass", "letter_g")
+
+
+def bench_creases(quick=False):
+    """Hausdorff and RMS distance of shapes with sharp edges remeshed with the grid's vertices
+    moved onto their creases and without: the demo's three shapes as one set, sharp-edged samples
+    and fandisk alone, at ico:5 and the default grid."""
+    from multimorph.correspond.align import align_for_remesh
+    from multimorph.correspond.compatible import embed_for_alignment
+    from multimorph.correspond.features import FEATURE_ANGLE
+    from multimorph.mesh.io import read
+    from multimorph.samples import make
+    from multimorph.sphere.embed import embed
+
+    print(f"\ncreases: two-sided Hausdorff / RMS % of the bounding-box diagonal, the grid's vertices moved onto the "
+          f"creases (features {FEATURE_ANGLE:g}) or not (0)")
+    print(f"  {'mesh':26s} {'grid':>15s} {'Hausdorff 0':>11s} {f'{FEATURE_ANGLE:g}':>7s} {'RMS 0':>8s} "
+          f"{f'{FEATURE_ANGLE:g}':>8s} {'moved':>6s} {'s 0':>6s} {'s':>6s}  (moved, s: the grid vertices moved and "
+          "the remesh's seconds)")
+    demo = ["cube", "sphere", "cylinder"]
+    meshes = [make(name, 24) for name in demo]
+    embedded, conformal, aligned = embed_for_alignment(meshes, demo)
+    cases = [("demo set: " + ", ".join(demo), meshes, align_for_remesh(meshes, [S for S, _ in embedded],
+                                                                       conformal=conformal, conformal_aligned=aligned))]
+    for name in CREASE_SHAPES[: 2 if quick else None]:
+        V, F = make(name)
+        cases.append((name, [(V, F)], [embed(V, F)]))
+    if not quick:
+        V, F = read(GENUS0 / "fandisk.obj")
+        cases.append(("fandisk", [(V, F)], [embed(V, F)]))
+    for label, meshes, maps in cases:
+        for grid in ("ico:5", DEFAULT_GRID):
+            runs = {}
+            for features in (0, FEATURE_ANGLE):
+                t = time.perf_counter()
+                report = remesh(meshes, maps, grid=grid, features=features)[1]
+                runs[features] = report, time.perf_counter() - t
+            (r0, t0), (r1, t1) = runs[0], runs[FEATURE_ANGLE]
+            for i, (a, b) in enumerate(zip(r0["shapes"], r1["shapes"])):
+                shape = label if len(meshes) == 1 else f"demo set: {demo[i]}"
+                # the set's vertex count moved and seconds on its first row
+                tail = f"{r1['feature_vertices']:6d} {t0:6.2f} {t1:6.2f}" if i == 0 else ""
+                print(f"  {shape:26s} {grid:>15s} {100 * a['hausdorff']:11.3f} {100 * b['hausdorff']:7.3f} "
+                      f"{100 * a['rms']:8.4f} {100 * b['rms']:8.4f} {tail}", flush=True)
+
+
 # 8 sample shapes at about 50,000 vertices each (resolution found from the count at 128)
 TIME_SHAPES = ("capsule", "pin", "glass", "hose", "cylinder", "prism", "cube", "sphere")
 TIME_VERTICES = 50_000
@@ -228,7 +275,7 @@ if __name__ == "__main__":
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer shapes, no ico:6 accuracy, 3 meshes timed")
-    ap.add_argument("--only", choices=("location", "synthetic", "accuracy", "time"), help="run one table")
+    ap.add_argument("--only", choices=("location", "synthetic", "accuracy", "creases", "time"), help="run one table")
     ap.add_argument("--runs", type=int, default=TIME_RUNS, help=f"runs of the time table (median; default {TIME_RUNS})")
     args = ap.parse_args()
     if args.only in (None, "location"):
@@ -237,5 +284,7 @@ if __name__ == "__main__":
         bench_accuracy()
     if args.only in (None, "accuracy"):
         bench_real_meshes(args.quick)
+    if args.only in (None, "creases"):
+        bench_creases(args.quick)
     if args.only in (None, "time"):
         bench_time(args.quick, max(1, args.runs))

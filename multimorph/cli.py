@@ -108,6 +108,7 @@ def _compatible_set(args, correspond=None):
             grid=args.grid,
             max_error=args.max_error,
             max_vertices=args.max_vertices,
+            features=args.features,
             align=args.align,
             strategy=args.strategy,
             embed_method=args.embed_method,
@@ -204,6 +205,7 @@ def _cmd_serve(args):
 def _add_set_options(p, correspond=True):
     """INPUT... and the options that make raw meshes compatible."""
     from .correspond.align import DEFAULT_MODE, MODES
+    from .correspond.features import FEATURE_ANGLE
     from .correspond.grids import DEFAULT_GRID
     from .sphere.embed import DEFAULT_METHOD, METHODS
 
@@ -218,6 +220,9 @@ def _add_set_options(p, correspond=True):
     p.add_argument("--max-error", type=float, default=None, metavar="E",
                    help="refine the grid until every shape is within E of the bounding-box diagonal")
     p.add_argument("--max-vertices", type=int, default=None, metavar="N", help="stop refining at N vertices")
+    p.add_argument("--features", type=float, default=FEATURE_ANGLE, metavar="DEG",
+                   help=f"move grid vertices onto the creases whose faces' normals differ by more than DEG degrees, "
+                        f"so that sharp edges stay sharp (default {FEATURE_ANGLE:g}; 0: off)")
     p.add_argument("--align", choices=list(MODES), default=DEFAULT_MODE,
                    help=f"map alignment (default {DEFAULT_MODE}; warp: for poses of one body, also warps the area maps "
                         "so that the shapes' conformal factors agree, a few seconds more per shape)")

@@ -138,11 +138,12 @@ def lion_pair(pose):
 def correspondence_error(lions, maps):
     """Mean distance, relative to the diagonal, between where a grid vertex lands on the moved
     pose and where the true correspondence (the poses share faces) carries its place on the
-    reference, for the remesh of `lion_pair`'s shapes through `maps`."""
+    reference, for the remesh of `lion_pair`'s shapes through `maps` (on the grid as it is: moving
+    its vertices onto creases would change where the maps are compared, not how well they agree)."""
     from multimorph.mesh.distance import point_mesh_distance
 
     (V0, F0), (W, G), V1, (R, t) = lions
-    ms, _ = remesh([(V0, F0), (W, G)], maps, grid="ico:3", samples=0)
+    ms, _ = remesh([(V0, F0), (W, G)], maps, grid="ico:3", samples=0, features=0)
     _, q, f = point_mesh_distance(ms.P[0], V0, F0, return_closest=True)
     T = V0[F0[f]]
     # barycentric coordinates of q in its face

@@ -18,6 +18,7 @@ from ..mesh.measure import SAFE_RANGE
 from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh, conformal_starts
+from .features import FEATURE_ANGLE, check_angle
 from .grids import DEFAULT_GRID
 from .landmarks import read_landmarks
 from .morphset import MorphSet, load_morphset
@@ -100,6 +101,7 @@ def make_compatible(
     grid=DEFAULT_GRID,
     max_error=None,
     max_vertices=None,
+    features=FEATURE_ANGLE,
     align=DEFAULT_MODE,
     landmarks=None,
     strategy=None,
@@ -109,7 +111,8 @@ def make_compatible(
 ):
     """Make N closed genus-0 meshes compatible. meshes: N pairs (V_i, F_i); landmarks: None or N
     index arrays of equal length. correspond "remesh" samples the aligned maps on one sphere grid
-    (grid, max_error, max_vertices); "merge" overlays them into an exact supermesh (strategy).
+    (grid, max_error, max_vertices, features: the crease angle, see `remesh`); "merge" overlays
+    them into an exact supermesh (strategy).
     Every shape, for remesh and merge alike, is first moved rigidly into the first's frame as the
     aligned maps pair them (the motions (R, t), v -> R v + t, are in the report; identities with
     align "none", where the input placement fits as well, and where the motion is small). Merge
@@ -120,6 +123,7 @@ def make_compatible(
         raise MultimorphError(f"unknown correspondence '{correspond}'; use one of {', '.join(CORRESPONDENCES)}")
     if len(meshes) < 2:
         raise MultimorphError("at least two shapes are needed to make a compatible set")
+    check_angle(features)
     seconds = {}
     start = time.perf_counter()
     # every stage works on shapes far out of the float range's middle scaled by a power of two
@@ -143,7 +147,8 @@ def make_compatible(
         from .remesh import DEFAULT_MAX_VERTICES, remesh
 
         morphset, report = remesh(meshes, maps, grid=grid, max_error=max_error,
-                                  max_vertices=max_vertices or DEFAULT_MAX_VERTICES, names=names, progress=progress)
+                                  max_vertices=max_vertices or DEFAULT_MAX_VERTICES, names=names, progress=progress,
+                                  features=features)
     else:
         from .merge import DEFAULT_STRATEGY, merge
 

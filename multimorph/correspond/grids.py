@@ -60,13 +60,14 @@ def normalize(X) -> np.ndarray:
     return np.divide(X, length, out=np.zeros_like(X), where=length > 0)
 
 
-def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = None):
+def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = None, also=None):
     """Shared input check of the correspondence stages: meshes [(V, F)], one sphere map S (n, 3)
     per mesh, optional names. Returns names [str] and [(V, F, S)] with V, F validated and S
     normalized and checked to triangulate the sphere. `stage` ("merge", "remesh") leads the count
     errors; the caller checks how many shapes it needs. parallel_vertices: from this many vertices
     of all shapes together the maps are checked in worker processes (`parallel.parallel_map`; 8
-    maps of 100k faces take 0.23 s in one process).
+    maps of 100k faces take 0.23 s in one process). also: a function also(V, F, S) of each
+    checked shape, run in the same job; with it, its N results are returned third.
 
     The maps are normalized stably, and in a map without folds the clusters of triangles below
     the float spacing are re-embedded (`align.condition_map`, as in every aligned map): a valid
@@ -111,11 +112,19 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
                 raise MeshTopologyError(f"{names[i]} (sphere map): the map has no folds, but faces too small to "
                                         f"locate points in{precision_hint(S, F)}")
         check_sphere_mesh(S, F, f"{names[i]} (sphere map)", det=plain)
-        return S
+        return S, None if also is None else also(out[i][0], F, S)
 
     parallel = parallel_vertices is not None and sum(len(V) for V, _, _ in out) >= parallel_vertices
-    maps = parallel_map(prepared, len(out), parallel)
-    return names, [(V, F, S) for (V, F, _), S in zip(out, maps)]
+    maps, extra = zip(*parallel_map(prepared, len(out), parallel)) if out else ((), ())
+    shapes = [(V, F, S) for (V, F, _), S in zip(out, maps)]
+    return (names, shapes) if also is None else (names, shapes, list(extra))
+
+
+def is_template(spec) -> bool:
+    """Whether a grid spec (text or `Grid`) names an input's own connectivity (template:K)."""
+    if isinstance(spec, Grid):
+        return spec.template is not None
+    return isinstance(spec, str) and _TEMPLATE.fullmatch(spec.strip()) is not None
 
 
 def subdivide(S, F) -> tuple[np.ndarray, np.ndarray]:

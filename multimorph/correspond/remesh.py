@@ -35,7 +35,8 @@ import numpy as np
 from ..errors import MultimorphError
 from ..mesh.distance import directed_distances, summarize_distances, vertex_max_and_samples
 from ..mesh.measure import face_areas, safe_exponent
-from .grids import DEFAULT_GRID, check_shapes, normalize, parse_grid, unique_edges
+from .features import FEATURE_ANGLE, check_angle, crease_arcs, snap_to_features
+from .grids import DEFAULT_GRID, check_shapes, is_template, normalize, parse_grid, unique_edges
 from .locate import CANDIDATES, build_index, locate
 from .morphset import MorphSet
 from .parallel import parallel_map
@@ -132,10 +133,14 @@ def _bisect(S, F, E, FE, local, split):
     return S, np.concatenate(parts), touched
 
 
-def _check_inputs(meshes, maps, names):
+def _check_inputs(meshes, maps, names, features=None):
+    """check_shapes, and with a crease angle the shapes' `crease_arcs` (None each otherwise)."""
     if len(meshes) == 0:
         raise MultimorphError("remesh: no shapes given")
-    return check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS)
+    if not features:
+        return *check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS), [None] * len(meshes)
+    return check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS,
+                        also=lambda V, F, S: crease_arcs(V, F, S, features))
 
 
 def _face_max(index, values, size):
@@ -259,6 +264,7 @@ def remesh(
     names=None,
     progress=None,
     samples: int = DEFAULT_SAMPLES,
+    features: float | None = FEATURE_ANGLE,
 ):
     """Remesh N shapes onto one common sphere grid.
 
@@ -270,17 +276,23 @@ def remesh(
     max_vertices vertices. An adaptive:K grid refines to K vertices (K replaces max_vertices),
     splitting the faces with the largest error estimate, or until max_error is met if given.
     progress: called as progress(stage, done, total) (total 0 when unknown). samples: area
-    samples per surface for the distances (see `multimorph.mesh.distance.hausdorff`).
+    samples per surface for the distances (see `multimorph.mesh.distance.hausdorff`). features:
+    the crease angle in degrees (`features.snap_to_features`; None or 0: none) of the creases the
+    grid's vertices are moved onto (a refined grid's as they are added; never a template's).
 
     Returns (MorphSet(names, F (m, 3), P (N, k, 3)), report dict). The report (JSON-ready) has
     grid, grid_vertices, grid_faces, template (K or None), max_error, max_vertices,
     refinement_rounds, max_error_met, error_estimate (the cheap per-face estimate's maximum,
-    relative), distance_samples, seconds {grid, total}, and per shape in `shapes`: name,
+    relative), distance_samples, feature_angle, feature_vertices (grid vertices moved onto
+    creases), seconds {grid, total}, and per shape in `shapes`: name,
     input_vertices, input_faces, vertices, faces, hausdorff and rms (relative to the shape's
     bounding-box diagonal, which is given as diagonal), zero_area_faces, and seconds
     {locate, refine, distance}."""
     t_start = time.perf_counter()
-    names, shapes = _check_inputs(meshes, maps, names)
+    check_angle(features)
+    # the creases are found in the maps' check jobs; a template grid is never moved
+    snapping = bool(features) and not is_template(grid)
+    names, shapes, creases = _check_inputs(meshes, maps, names, features if snapping else None)
     # shapes far out of the float range's middle are worked on scaled by a power of two (exact,
     # and the maps do not depend on scale); positions and diagonals go back in their own units
     scale = safe_exponent(*(V for V, _, _ in shapes))
@@ -302,6 +314,13 @@ def remesh(
         if not max_error > 0:
             raise MultimorphError(f"remesh: max_error must be positive, got {max_error}")
     refining = max_error is not None or g.budget is not None
+    snapped = np.zeros(len(GS), dtype=bool)
+    if snapping:
+        # the grid's vertices onto the creases before any is placed; a refinement round moves
+        # the vertices it adds (`_bisect`), no others, so what the last round measured stays valid
+        t = time.perf_counter()
+        GS, snapped = snap_to_features(GS, GF, creases)
+        grid_seconds += time.perf_counter() - t
     # the refinement locates new grid points in the maps again: their search structures are kept
     indices = [None] * N
     for i, (_, F, S) in enumerate(shapes if refining else []):
@@ -416,13 +435,19 @@ def remesh(
                 break
             GS, GF, touched = _bisect(GS, GF, *split)  # the next round places the new vertices
             E_old, (E, FE) = E, unique_edges(GF)
+            if snapping:
+                t = time.perf_counter()
+                added = np.arange(len(GS)) >= len(snapped)
+                GS, moved = snap_to_features(GS, GF, creases, movable=added, E=E)
+                snapped = np.r_[snapped, np.zeros(int(added.sum()), dtype=bool)] | moved
+                grid_seconds += time.perf_counter() - t
             known = [_carried(k, touched, E_old, E) for k in known]
             rounds += 1
             say("refine", rounds, 0)
-        met = None if max_error is None else bool(met)
-        zero_area = [_zero_area_faces(P[i], GF, diag[i]) for i in range(N)]
         # the last round estimated the final grid: its vertex gaps bound the report's distances
         gaps = [k[3] for k in known]
+        met = None if max_error is None else bool(met)
+        zero_area = [_zero_area_faces(P[i], GF, diag[i]) for i in range(N)]
 
     if measured is None:
         measured = measure(report_only=True, gaps=gaps)
@@ -455,6 +480,8 @@ def remesh(
         "max_error_met": met,
         "error_estimate": estimate,
         "distance_samples": int(samples),
+        "feature_angle": float(features) if snapping else None,
+        "feature_vertices": int(snapped.sum()),
         "shapes": entries,
         "seconds": {"grid": round(grid_seconds, 4), "total": round(time.perf_counter() - t_start, 4)},
     }
