@@ -28,7 +28,8 @@ SPOT = MESHES / "genus0" / "spot.obj"
 COW = MESHES / "bad" / "cow.obj"
 SAMPLES = ("cube", "sphere", "cylinder")
 RES = 8  # the smallest sample resolution: the correspondence takes about a second
-CORRESPOND = {"correspondence": "remesh", "grid": "ico:3", "max_error": None, "max_vertices": None, "align": "none"}
+CORRESPOND = {"correspondence": "remesh", "grid": "ico:3", "max_error": None, "max_vertices": None, "features": None,
+              "align": "none"}
 
 
 # --------------------------------------------------------------------------- helpers
@@ -397,7 +398,8 @@ def test_a_failing_correspondence_job_reports_the_library_message(client):
     assert client.state()["compatible"] is None
     for body, what in [(dict(CORRESPOND, correspondence="magic"), "correspondence 'magic'"),
                        (dict(CORRESPOND, max_error=-1), "max_error"), (dict(CORRESPOND, align="sideways"), "align"),
-                       (dict(CORRESPOND, grid=str(SPOT)), "reads no grid files"), (dict(CORRESPOND, grid=7), "grid '7'")]:
+                       (dict(CORRESPOND, grid=str(SPOT)), "reads no grid files"), (dict(CORRESPOND, grid=7), "grid '7'"),
+                       (dict(CORRESPOND, features=200), "crease angle 200"), (dict(CORRESPOND, features="60"), "crease angle")]:
         status, message = error_of(client.json("POST", "/api/correspond", body))
         assert status == 400 and what in message
 

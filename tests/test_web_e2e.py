@@ -24,6 +24,7 @@ from playwright.sync_api import Page, expect, sync_playwright
 import multimorph
 from multimorph.animate import Keyframes, load_keyframes
 from multimorph.blend.weights import TETRAHEDRON, polygon_corners, snap_to_polygon, tetrahedron_coordinates, wachspress
+from multimorph.correspond.features import check_angle
 from multimorph.server import make_server
 
 from conftest import BAD, MESHES
@@ -463,12 +464,26 @@ def test_bad_grid_shows_the_server_error(three_shapes, page):
     page.get_by_label("grid").press("Tab")
     page.get_by_role("button", name="run correspondence").click()
     r = page.request.post(three_shapes.url + "api/correspond", data={
-        "correspondence": "remesh", "grid": "hex:9", "max_error": None, "max_vertices": None, "align": None})
+        "correspondence": "remesh", "grid": "hex:9", "max_error": None, "max_vertices": None, "features": None,
+        "align": None})
     assert r.status == 400
     expect(page.locator("#corr-error")).to_have_text(r.json()["error"])
     assert "hex:9" in r.json()["error"]
     page.get_by_label("grid").fill(GRID)
     page.get_by_label("grid").press("Tab")
+    wait_saved(page)
+
+
+def test_a_bad_crease_angle_shows_the_server_error(three_shapes, page):
+    page.get_by_role("button", name="1 · Objects").click()
+    page.get_by_label("crease angle °").fill("200")
+    page.get_by_label("crease angle °").press("Tab")
+    page.get_by_role("button", name="run correspondence").click()
+    with pytest.raises(multimorph.MultimorphError) as err:
+        check_angle(200)
+    expect(page.locator("#corr-error")).to_have_text(str(err.value))
+    page.get_by_label("crease angle °").fill("")
+    page.get_by_label("crease angle °").press("Tab")
     wait_saved(page)
 
 

@@ -437,6 +437,7 @@ class Handler(BaseHTTPRequestHandler):
     def post_correspond(self):
         from ..correspond.align import DEFAULT_MODE, MODES
         from ..correspond.compatible import CORRESPONDENCES, make_compatible
+        from ..correspond.features import FEATURE_ANGLE, check_angle
 
         body = self._json_body()
         corr = body.get("correspondence", "remesh")
@@ -453,11 +454,14 @@ class Handler(BaseHTTPRequestHandler):
         max_vertices = body.get("max_vertices")
         if max_vertices is not None and (isinstance(max_vertices, bool) or not isinstance(max_vertices, int) or max_vertices < 4):
             raise MultimorphError(f"max_vertices {json.dumps(max_vertices)[:40]}: give a whole number of vertices")
+        features = body.get("features")
+        if features is not None:
+            check_angle(_number(features, "crease angle"))
         align = body.get("align") or DEFAULT_MODE
         if align not in MODES:
             raise MultimorphError(f"align '{str(align)[:40]}': use one of {', '.join(MODES)}")
         settings = {"correspondence": corr, "grid": grid, "max_error": max_error, "max_vertices": max_vertices,
-                    "align": body.get("align")}
+                    "features": features, "align": body.get("align")}
         session = self.server.session
         if len(session.ids()) < 2:
             raise MultimorphError("correspondence: at least two shapes are needed; add another shape")
@@ -468,6 +472,7 @@ class Handler(BaseHTTPRequestHandler):
             ids, names, meshes = session.inputs()
             morphset, report = make_compatible(meshes, names, correspond=corr, grid=grid, max_error=max_error,
                                                max_vertices=max_vertices, align=align,
+                                               features=FEATURE_ANGLE if features is None else features,
                                                progress=StageProgress(job, corr))
             job.update("save", job.fraction)
             session.set_compatible(morphset, report, settings, ids)

@@ -113,6 +113,7 @@ export interface CorrespondSettings {
   grid: string;
   max_error: number | null;
   max_vertices: number | null;
+  features: number | null;
   align: string | null;
 }
 

@@ -243,9 +243,11 @@ function renderCorrespondenceForm() {
   ($("corr-grid") as HTMLInputElement).value = c.grid;
   ($("corr-max-error") as HTMLInputElement).value = c.max_error === null ? "" : String(c.max_error);
   ($("corr-max-vertices") as HTMLInputElement).value = c.max_vertices === null ? "" : String(c.max_vertices);
+  ($("corr-features") as HTMLInputElement).value = c.features === null ? "" : String(c.features);
   ($("corr-align") as HTMLSelectElement).value = c.align ?? "";
   const remesh = c.correspondence === "remesh";
-  for (const id of ["corr-grid", "corr-max-error", "corr-max-vertices"]) ($(id) as HTMLInputElement).disabled = !remesh;
+  for (const id of ["corr-grid", "corr-max-error", "corr-max-vertices", "corr-features"])
+    ($(id) as HTMLInputElement).disabled = !remesh;
 }
 
 function readCorrespondenceForm() {
@@ -258,13 +260,14 @@ function readCorrespondenceForm() {
     grid: ($("corr-grid") as HTMLInputElement).value.trim() || "ico:4",
     max_error: num("corr-max-error"),
     max_vertices: num("corr-max-vertices"),
+    features: num("corr-features"),
     align: ($("corr-align") as HTMLSelectElement).value || null,
   };
   renderCorrespondenceForm();
   save();
 }
 
-for (const id of ["corr-kind", "corr-grid", "corr-max-error", "corr-max-vertices", "corr-align"])
+for (const id of ["corr-kind", "corr-grid", "corr-max-error", "corr-max-vertices", "corr-features", "corr-align"])
   $(id).addEventListener("change", readCorrespondenceForm);
 
 

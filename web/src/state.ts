@@ -45,7 +45,7 @@ export function defaults(): UiState {
     keys: { ids: [], list: [] },
     time: 0,
     nextKeyTime: 0,
-    correspondence: { correspondence: "remesh", grid: "ico:4", max_error: null, max_vertices: null, align: null },
+    correspondence: { correspondence: "remesh", grid: "ico:4", max_error: null, max_vertices: null, features: null, align: null },
     meshFormat: "obj",
     wireframe: false,
     camera: null,
@@ -87,6 +87,7 @@ export function restore(raw: unknown): UiState {
     if (typeof c.grid === "string") s.correspondence.grid = c.grid;
     if (isNum(c.max_error) || c.max_error === null) s.correspondence.max_error = c.max_error;
     if (isNum(c.max_vertices) || c.max_vertices === null) s.correspondence.max_vertices = c.max_vertices;
+    if (isNum(c.features) || c.features === null) s.correspondence.features = c.features;
     if (typeof c.align === "string" || c.align === null) s.correspondence.align = c.align;
   }
   if (typeof r.meshFormat === "string") s.meshFormat = r.meshFormat;
