@@ -164,6 +164,26 @@ def test_align_remesh_merge_and_hausdorff_called_directly_work_far_out_of_the_fl
     assert hausdorff(*scaled[0], *scaled[1], samples=2000) == (np.ldexp(h, exponent), np.ldexp(rms, exponent))
 
 
+def test_align_remesh_and_merge_called_directly_refuse_shapes_in_units_far_apart():
+    """One power-of-two scale serves a whole set: a bunny 1e160 times smaller than spot (its areas
+    underflow once the set is scaled to spot) is refused by every stage, naming it."""
+    from multimorph.correspond.align import align_for_remesh
+    from multimorph.correspond.merge import merge
+    from multimorph.correspond.remesh import remesh
+
+    meshes = [multimorph.read(MESHES / "genus0" / f"{name}.obj") for name in ("spot", "bunny")]
+    maps = [multimorph.embed(V, F) for V, F in meshes]
+    far = [meshes[0], (meshes[1][0] * 1e-160, meshes[1][1])]
+    for run in (lambda: align_for_remesh(far, maps, names=["spot", "bunny"]),
+                lambda: remesh(far, maps, grid="ico:2", names=["spot", "bunny"]),
+                lambda: merge(far, maps, names=["spot", "bunny"])):
+        with pytest.raises(MultimorphError, match=r"^bunny: its coordinates are about 10\^160 times smaller than those of spot"):
+            run()
+    # unnamed shapes are named by their place
+    with pytest.raises(MultimorphError, match=r"^shape1: "):
+        remesh(far, maps, grid="ico:2")
+
+
 def test_embedding_in_worker_processes_gives_the_serial_maps(monkeypatch):
     from multimorph.correspond import compatible
 

@@ -54,7 +54,7 @@ from ..mesh.laplacian import adjacency, vertex_areas
 from ..errors import MultimorphError
 from ..mesh.measure import cross, safe_exponent
 from ..sphere.quality import orientation  # det[a, b, c], accurate on tiny triangles; re-exported
-from .grids import normalize, plain_orientation
+from .grids import normalize, plain_orientation, require_similar_units
 from .locate import barycentric, build_index, locate
 from .parallel import parallel_map
 
@@ -1270,6 +1270,7 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     conformal_aligned: those are aligned already (`conformal_starts`)."""
     # shapes far out of the float range's middle are aligned scaled by a power of two (exact;
     # their areas would underflow), and the motions' translations given back in their units
+    require_similar_units(meshes, names)
     scale = safe_exponent(*(V for V, _ in meshes))
     meshes = [(np.ldexp(np.asarray(V, np.float64), scale), np.asarray(F, np.int64)) for V, F in meshes]
     maps = _align_for_remesh(meshes, maps, mode, landmarks, names, conformal, conformal_aligned)

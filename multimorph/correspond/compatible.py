@@ -14,12 +14,11 @@ import numpy as np
 from ..errors import MultimorphError
 from ..mesh.check import require_sphere_topology
 from ..mesh.io import read
-from ..mesh.measure import SAFE_RANGE
 from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh, conformal_starts
 from .features import FEATURE_ANGLE, check_angle
-from .grids import DEFAULT_GRID
+from .grids import DEFAULT_GRID, require_similar_units
 from .landmarks import read_landmarks
 from .morphset import MorphSet, load_morphset
 from .parallel import parallel_map
@@ -81,19 +80,6 @@ def embed_for_alignment(meshes, names, method=DEFAULT_METHOD, align=DEFAULT_MODE
     return embedded, conformal, False
 
 
-def _require_similar_units(meshes, names):
-    """Raise unless every shape's coordinates, scaled to the set's largest, stay above
-    2**-SAFE_RANGE (a shape of zero size is left to the mesh checks): the shapes of one set share
-    a frame, and one 1e20 times smaller than another is a point in it whose areas underflow."""
-    top = [float(np.abs(V).max()) if np.size(V) else 0.0 for V, _ in meshes]
-    big = int(np.argmax(top))
-    for name, t in zip(names, top):
-        if 0.0 < t < 2.0**-SAFE_RANGE * top[big]:
-            raise MultimorphError(
-                f"{name}: its coordinates are about 10^{np.log10(top[big]) - np.log10(t):.0f} times smaller than "
-                f"those of {names[big]}; the shapes of one set must be in similar units: scale it")
-
-
 def make_compatible(
     meshes,
     names,
@@ -128,7 +114,7 @@ def make_compatible(
     start = time.perf_counter()
     # every stage works on shapes far out of the float range's middle scaled by a power of two
     # (`measure.safe_exponent`), which needs the set's shapes in similar units
-    _require_similar_units(meshes, names)
+    require_similar_units(meshes, names)
     embedded, conformal, aligned = embed_for_alignment(meshes, names, method=embed_method, align=align,
                                                        workers=workers, progress=progress)
     maps = [S for S, _ in embedded]

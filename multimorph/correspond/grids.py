@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshTopologyError, MultimorphError
-from ..mesh.measure import cross
+from ..mesh.measure import SAFE_RANGE, cross
 
 # the default: ico:5's vertex count, placed where the shapes need them (3-11x less error on the genus0 meshes)
 DEFAULT_GRID = "adaptive:10242"
@@ -58,6 +58,23 @@ def normalize(X) -> np.ndarray:
     X = np.asarray(X, dtype=np.float64)
     length = np.linalg.norm(X, axis=1, keepdims=True)
     return np.divide(X, length, out=np.zeros_like(X), where=length > 0)
+
+
+def require_similar_units(meshes, names=None):
+    """Raise unless every shape's coordinates (meshes [(V, F)]), scaled to the set's largest, stay
+    above 2**-SAFE_RANGE (a shape of zero size is left to the mesh checks): the shapes of one set
+    share a frame and are worked on with one power-of-two scale (`measure.safe_exponent`), and one
+    1e20 times smaller than another is a point in it whose areas underflow."""
+    names = [f"shape{i}" for i in range(len(meshes))] if names is None else [str(x) for x in names]
+    top = [float(np.abs(V).max()) if np.size(V) else 0.0 for V, _ in meshes]
+    if not top:
+        return
+    big = int(np.argmax(top))
+    for name, t in zip(names, top):
+        if 0.0 < t < 2.0**-SAFE_RANGE * top[big]:
+            raise MultimorphError(
+                f"{name}: its coordinates are about 10^{np.log10(top[big]) - np.log10(t):.0f} times smaller than "
+                f"those of {names[big]}; the shapes of one set must be in similar units: scale it")
 
 
 def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = None, also=None):
@@ -96,6 +113,7 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
         if not np.isfinite(S).all() or (np.linalg.norm(S, axis=1) == 0).any():
             raise MultimorphError(f"{name}: the sphere map has NaN, infinite or zero positions; recompute it")
         out.append((V, F, S))
+    require_similar_units([(V, F) for V, F, _ in out], names)
 
     def prepared(i):
         _, F, S = out[i]
