@@ -113,6 +113,32 @@ def test_only_movable_vertices_move_and_a_second_snap_changes_nothing():
     assert not snap_to_features(full, GF, creases)[1].any()  # every crossing is resolved or stuck
 
 
+def test_where_two_shapes_creases_cross_a_grid_vertex_sits_on_both():
+    """Two cubes whose maps are turned against each other: their creases cross on the sphere, and
+    a vertex moved onto the first's crease slides along it to most crossings of the second's."""
+    V, F = make("cube")
+    S0 = normalize(V)
+    S1 = S0 @ Rotation.from_euler("zx", [45, 30], degrees=True).as_matrix().T
+    creases = [crease_arcs(V, F, S0), crease_arcs(V, F, S1)]
+    GS, GF = icosphere(5)
+    snapped, _ = snap_to_features(GS, GF, creases)
+    # the crossings of the two crease polylines, brute force over all pairs of arcs
+    (A0, B0, _), (A1, B1, _) = creases
+    i, j = (x.ravel() for x in np.meshgrid(np.arange(len(A0)), np.arange(len(A1)), indexing="ij"))
+    n0, n1 = np.cross(A0[i], B0[i]), np.cross(A1[j], B1[j])
+    x = normalize(np.cross(n0, n1))
+    x *= np.sign(np.einsum("ij,ij->i", x, A0[i] + B0[i]))[:, None]
+
+    def inside(A, B, n):
+        return (np.einsum("ij,ij->i", np.cross(A, x), n) > 1e-9) & (np.einsum("ij,ij->i", np.cross(x, B), n) > 1e-9)
+
+    points = x[inside(A0[i], B0[i], n0) & inside(A1[j], B1[j], n1)]
+    assert len(points) >= 8
+    gap = np.linalg.norm(points[:, None] - snapped[None], axis=2).min(axis=1)
+    plain = np.linalg.norm(points[:, None] - GS[None], axis=2).min(axis=1)
+    assert np.mean(gap < 1e-9) >= 0.75 and np.mean(plain < 1e-9) == 0
+
+
 def test_a_refined_grid_keeps_its_creases_and_reports_honestly():
     V, F, S = box()
     Vs, Fs = make("sphere")

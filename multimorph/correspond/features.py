@@ -9,9 +9,11 @@ grid is moved onto the creases before the shapes are placed on it:
   connected run of at least MIN_CHAIN such edges (scans have short runs of them in their noise).
   On the sphere it is the arc between its two vertices' map positions, and a grid point on that
   arc is placed on the crease itself (its barycentric coordinates lie on the map triangles' edge).
-- Corners (where one, three or more crease edges meet) take their nearest grid vertex; then
-  every grid edge that crosses a crease arc has its endpoint nearer the crossing moved onto the
-  arc (the arc's closest point), in a few passes, until no crossing edge has a free endpoint left.
+- Corners (where one, three or more crease edges meet) take their nearest grid vertex; where a
+  shape's creases cross an earlier shape's, the vertex on the earlier crease nearest the crossing
+  moves to it (so it is on both); then every grid edge that crosses a crease arc has its endpoint
+  nearer the crossing moved onto the arc (the arc's closest point), in a few passes, until no
+  crossing edge has a free endpoint left.
 - A move is kept only if every grid face around the vertex stays positively oriented and no
   thinner than MIN_QUALITY, so the grid stays a fold-free triangulation of the sphere with no
   slivers; shapes are taken in input order, and a vertex moved for one stays put for the others.
@@ -82,6 +84,12 @@ def corners(edges, n) -> np.ndarray:
     return np.flatnonzero((degree > 0) & (degree != 2))
 
 
+def _least_per(key, value) -> np.ndarray:
+    """Indices (u,) of the smallest value (k,) for each distinct key (k,), in key order."""
+    order = np.lexsort((value, key))
+    return order[np.r_[True, key[order][1:] != key[order][:-1]]] if len(key) else order
+
+
 def _quality(S, F) -> np.ndarray:
     """det[a, b, c] / (longest chord)^2 (m,) of the spherical triangles S[F]."""
     a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
@@ -90,11 +98,18 @@ def _quality(S, F) -> np.ndarray:
     return det / np.maximum(longest, 1e-300)
 
 
+def _between(A, B, X, slack=0.0) -> np.ndarray:
+    """Whether the points X (k, 3) on the great circles through A, B (each (k, 3)) lie on the short
+    arcs A-B (up to `slack`), (k,) bool."""
+    n = normalize(cross(A, B))
+    return (np.einsum("ij,ij->i", cross(A, X), n) >= -slack) & (np.einsum("ij,ij->i", cross(X, B), n) >= -slack)
+
+
 def _closest_on_arcs(X, A, B) -> np.ndarray:
     """The closest points (k, 3) to unit vectors X (k, 3) on the short great-circle arcs A-B."""
     n = normalize(cross(A, B))
     T = normalize(X - np.einsum("ij,ij->i", X, n)[:, None] * n)
-    inside = (np.einsum("ij,ij->i", cross(A, T), n) >= 0) & (np.einsum("ij,ij->i", cross(T, B), n) >= 0)
+    inside = _between(A, B, T)
     nearer = np.where((np.einsum("ij,ij->i", X, A) >= np.einsum("ij,ij->i", X, B))[:, None], A, B)
     return np.where(inside[:, None], T, nearer)
 
@@ -128,10 +143,7 @@ def _crossings(GS, ends, A, B):
     p, q = GS[ends[:, 0]], GS[ends[:, 1]]
     nab = normalize(cross(A, B))
     sp_, sq_ = np.einsum("ij,ij->i", nab, p), np.einsum("ij,ij->i", nab, q)
-    on = []
-    for x, s_ in ((p, sp_), (q, sq_)):
-        between = (np.einsum("ij,ij->i", cross(A, x), nab) >= -ON_ARC) & (np.einsum("ij,ij->i", cross(x, B), nab) >= -ON_ARC)
-        on.append((np.abs(s_) <= ON_ARC) & between)
+    on = [(np.abs(s_) <= ON_ARC) & _between(A, B, x, ON_ARC) for x, s_ in ((p, sp_), (q, sq_))]
     npq = cross(p, q)
     sa, sb = np.einsum("ij,ij->i", npq, A), np.einsum("ij,ij->i", npq, B)
     hit = (sp_ * sq_ < 0) & (np.abs(sp_) > ON_ARC) & (np.abs(sq_) > ON_ARC) & (sa * sb < 0)
@@ -192,12 +204,16 @@ def snap_to_features(GS, GF, creases, movable=None, E=None):
     faces_of = sp.csr_matrix((np.ones(3 * len(around)), (GF[around].ravel(), np.repeat(around, 3))),
                              shape=(len(GS), len(GF)))
     locked = ~moving
+    # the shape onto whose crease (not a corner) a vertex was moved, and every shape's pieces
+    owner = np.full(len(GS), -1)
+    earlier = []
     tree = cKDTree(GS) if any(len(C) for _, _, C in creases) else None
     ends = E[candidates]
     mid_tree = cKDTree(normalize(GS[ends[:, 0]] + GS[ends[:, 1]]))
     chord = float(np.linalg.norm(GS[ends[:, 0]] - GS[ends[:, 1]], axis=1).max())
-    for A, B, C in creases:
+    for shape, (A, B, C) in enumerate(creases):
         if len(A) == 0:
+            earlier.append((A, B))
             continue
         # long arcs in pieces, so that one search radius fits all (the closest points and
         # crossings are on the same great circles)
@@ -207,15 +223,22 @@ def snap_to_features(GS, GF, creases, movable=None, E=None):
         on = np.zeros(len(GS), dtype=bool)  # grid vertices on this shape's creases
         on[E[edge][_crossings(GS, E[edge], A[arc], B[arc])[1]]] = True
         failed = np.zeros(len(GS), dtype=bool)
+        snapped = np.zeros(len(GS), dtype=bool)  # moved onto a piece of this shape's creases
         if len(C):
             # each corner takes its nearest grid vertex (the nearest corner, where two pick one),
             # unless a grid vertex sits on it already
             dist, v = tree.query(C)
-            order = np.lexsort((dist, v))
-            first = order[np.r_[True, v[order][1:] != v[order][:-1]]]
+            first = _least_per(v, dist)
             first = first[~locked[v[first]] & (np.linalg.norm(GS[v[first]] - C[first], axis=1) > 1e-12)]
             GS, moved = _try_moves(GS, GF, faces_of, v[first], C[first], on)
             locked[v[first][moved]] = on[v[first][moved]] = True
+        # where this shape's creases cross an earlier one's, the nearest vertex on that one moves
+        # to the crossing: it stays on the earlier crease and is on this one too
+        X, v = _meetings(GS, owner, earlier, A, B, chord)
+        if len(v):
+            GS, moved = _try_moves(GS, GF, faces_of, v, X, on)
+            on[v[moved]] = True
+            owner[v[moved]] = -1  # at a crossing of two creases: it stays there
         for _ in range(PASSES):
             # an edge from a vertex on the crease does not cross it
             hit = _crossings(GS, E[edge], A[arc], B[arc])[0] & ~on[E[edge]].any(axis=1)
@@ -236,12 +259,42 @@ def snap_to_features(GS, GF, creases, movable=None, E=None):
             pick, to = pick[keep], arc[hit][keep]
             target = _closest_on_arcs(GS[pick], A[to], B[to])
             # a vertex that several crossings pick takes its smallest move
-            step = np.linalg.norm(target - GS[pick], axis=1)
-            order = np.lexsort((step, pick))
-            first = order[np.r_[True, pick[order][1:] != pick[order][:-1]]]
+            first = _least_per(pick, np.linalg.norm(target - GS[pick], axis=1))
             GS, moved = _try_moves(GS, GF, faces_of, pick[first], target[first], on)
-            on[pick[first][moved]] = locked[pick[first][moved]] = True
+            done = pick[first][moved]
+            on[done] = locked[done] = True
+            snapped[done] = True
             failed[pick[first][~moved]] = True
             if not moved.any():
                 break
+        owner[snapped] = shape
+        earlier.append((A, B))
     return GS, np.any(GS != GS0, axis=1)
+
+
+def _meetings(GS, owner, earlier, A, B, chord):
+    """The points X (r, 3) where the crease pieces A-B (each (k, 3)) cross those of earlier shapes
+    (`earlier`: their (A, B) pieces, by shape), and for each the grid vertex v (r,) on that
+    earlier crease (owner (k_grid,): the shape a vertex was moved onto the crease of) nearest to
+    it, within `chord`; one point per vertex, the nearest."""
+    found_X, found_v = [np.zeros((0, 3))], [np.zeros(0, dtype=np.int64)]
+    for shape, (P, Q) in enumerate(earlier):
+        mine = np.flatnonzero(owner == shape)
+        if len(P) == 0 or len(mine) == 0:
+            continue
+        reach = 0.505 * (np.linalg.norm(A - B, axis=1).max() + np.linalg.norm(P - Q, axis=1).max()) + 1e-12
+        pairs = cKDTree(normalize(A + B)).sparse_distance_matrix(cKDTree(normalize(P + Q)), reach,
+                                                                   output_type="ndarray")
+        i, j = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+        x = normalize(cross(cross(A[i], B[i]), cross(P[j], Q[j])))
+        x *= np.sign(np.einsum("ij,ij->i", x, A[i] + B[i]))[:, None]
+        x = x[_between(A[i], B[i], x) & _between(P[j], Q[j], x) & np.all(np.isfinite(x), axis=1)]
+        if len(x) == 0:
+            continue
+        dist, k = cKDTree(GS[mine]).query(x, distance_upper_bound=chord)
+        near = np.isfinite(dist)
+        found_X.append(x[near])
+        found_v.append(mine[k[near]])
+    X, v = np.concatenate(found_X), np.concatenate(found_v)
+    first = _least_per(v, np.linalg.norm(X - GS[v], axis=1))
+    return X[first], v[first]
