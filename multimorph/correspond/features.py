@@ -207,9 +207,10 @@ def snap_to_features(GS, GF, creases, movable=None, E=None):
     # the shape onto whose crease (not a corner) a vertex was moved, and every shape's pieces
     owner = np.full(len(GS), -1)
     earlier = []
-    tree = cKDTree(GS) if any(len(C) for _, _, C in creases) else None
+    # unbalanced trees: half the build time, queries as fast (`locate.build_index`)
+    tree = cKDTree(GS, balanced_tree=False) if any(len(C) for _, _, C in creases) else None
     ends = E[candidates]
-    mid_tree = cKDTree(normalize(GS[ends[:, 0]] + GS[ends[:, 1]]))
+    mid_tree = cKDTree(normalize(GS[ends[:, 0]] + GS[ends[:, 1]]), balanced_tree=False)
     chord = float(np.linalg.norm(GS[ends[:, 0]] - GS[ends[:, 1]], axis=1).max())
     for shape, (A, B, C) in enumerate(creases):
         if len(A) == 0:
@@ -240,8 +241,11 @@ def snap_to_features(GS, GF, creases, movable=None, E=None):
             on[v[moved]] = True
             owner[v[moved]] = -1  # at a crossing of two creases: it stays there
         for _ in range(PASSES):
-            # an edge from a vertex on the crease does not cross it
+            # an edge from a vertex on the crease does not cross it; a vertex moves only onto it,
+            # so after the first pass only the pairs that crossed can cross still
             hit = _crossings(GS, E[edge], A[arc], B[arc])[0] & ~on[E[edge]].any(axis=1)
+            edge, arc = edge[hit], arc[hit]
+            hit = np.ones(len(edge), dtype=bool)
             if not hit.any():
                 break
             ends = E[edge[hit]]
