@@ -262,8 +262,8 @@ def bench_time(quick=False, runs=TIME_RUNS):
         t_locate.append(time.perf_counter() - t)
     without = [a + r for a, r in zip(t_align, t_remesh)]
     print(f"  without embedding: {_spread(without)} (align {np.median(t_align):.2f} given the aligned conformal maps, "
-          f"remesh {np.median(t_remesh):.2f}, in worker processes, with the grid moved onto the creases and the report's distances; locating and placing "
-          f"all grid points alone, one mesh after another: {np.median(t_locate):.2f}); goal <= {GOAL_WITHOUT:.0f} s "
+          f"remesh {np.median(t_remesh):.2f}, in worker processes, with the grid moved onto the creases and the "
+          f"report's distances; locating and placing all grid points alone, one mesh after another: {np.median(t_locate):.2f}); goal <= {GOAL_WITHOUT:.0f} s "
           f"for 8: {_verdict(np.median(without), GOAL_WITHOUT, count)}")
     print(f"  point location: {np.median(t_locate) / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
     print(f"  remesh at the default grid {DEFAULT_GRID} (refined where the shapes need it), given the aligned maps: "
