@@ -5,9 +5,10 @@ radially by a smooth r(direction)), whose radial projection S = V / |V| is an ex
 so they measure the remesh stage alone. The accuracy table embeds real meshes and aspect-10
 samples by the default method and remeshes each on the uniform icosphere and on the adaptive
 grid with the same vertex count. The creases table remeshes shapes with sharp edges with the
-grid's vertices moved onto their creases (the default, features 60) and without (0). The time table takes 8 sample meshes of ~50k vertices through
-make_compatible to ico:6, and remeshes their aligned maps at the default grid too. Goals (issue 4): location <= 0.2 s per mesh for 40,962 grid points;
-Hausdorff <= 0.5 % of the diagonal at 10,242 vertices on smooth meshes, <= 1 % on hammer and
+grid's vertices moved onto their creases (the default, features 60) and without (0). The time
+table takes 8 sample meshes of ~50k vertices through make_compatible to ico:6, and remeshes their
+aligned maps at the default grid too. Goals (issue 4): location <= 0.2 s per mesh for 40,962
+grid points; Hausdorff <= 0.5 % of the diagonal at 10,242 vertices on smooth meshes, <= 1 % on hammer and
 aspect-10 shapes, <= 0.25 % / 0.5 % at 40,962; 8 x 50k vertices to ico:6 in <= 20 s with
 embedding, <= 3 s without (medians of --runs runs, default 3).
 
@@ -263,7 +264,8 @@ def bench_time(quick=False, runs=TIME_RUNS):
     without = [a + r for a, r in zip(t_align, t_remesh)]
     print(f"  without embedding: {_spread(without)} (align {np.median(t_align):.2f} given the aligned conformal maps, "
           f"remesh {np.median(t_remesh):.2f}, in worker processes, with the grid moved onto the creases and the "
-          f"report's distances; locating and placing all grid points alone, one mesh after another: {np.median(t_locate):.2f}); goal <= {GOAL_WITHOUT:.0f} s "
+          f"report's distances; locating and placing all grid points alone, one mesh after another: "
+          f"{np.median(t_locate):.2f}); goal <= {GOAL_WITHOUT:.0f} s "
           f"for 8: {_verdict(np.median(without), GOAL_WITHOUT, count)}")
     print(f"  point location: {np.median(t_locate) / count:.3f} s per mesh for {len(G)} grid points (goal <= 0.2 s)")
     print(f"  remesh at the default grid {DEFAULT_GRID} (refined where the shapes need it), given the aligned maps: "
