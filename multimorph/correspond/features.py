@@ -143,12 +143,15 @@ def _crossings(GS, ends, A, B):
     p, q = GS[ends[:, 0]], GS[ends[:, 1]]
     nab = normalize(cross(A, B))
     sp_, sq_ = np.einsum("ij,ij->i", nab, p), np.einsum("ij,ij->i", nab, q)
-    on = [(np.abs(s_) <= ON_ARC) & _between(A, B, x, ON_ARC) for x, s_ in ((p, sp_), (q, sq_))]
+    on = np.zeros((len(ends), 2), dtype=bool)
+    for k, (x, s_) in enumerate(((p, sp_), (q, sq_))):
+        close = np.flatnonzero(np.abs(s_) <= ON_ARC)  # few: the span test only for those
+        on[close, k] = _between(A[close], B[close], x[close], ON_ARC)
     npq = cross(p, q)
     sa, sb = np.einsum("ij,ij->i", npq, A), np.einsum("ij,ij->i", npq, B)
     hit = (sp_ * sq_ < 0) & (np.abs(sp_) > ON_ARC) & (np.abs(sq_) > ON_ARC) & (sa * sb < 0)
     hit &= np.einsum("ij,ij->i", p + q, A + B) > 0
-    return hit, np.stack(on, axis=1)
+    return hit, on
 
 
 def _try_moves(GS, GF, faces_of, vertex, target, on):
