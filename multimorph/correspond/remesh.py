@@ -24,6 +24,10 @@ bounds of a distance between the surfaces at a sample point:
 Once the estimate is below max_error (with a margin), the sampled two-sided distances that the
 report gives are computed, and faces where they exceed it are split too, until the reported
 Hausdorff distance of every shape meets max_error.
+
+Before any shape is placed, the grid's vertices are moved onto the shapes' creases
+(`features.snap_to_features`), so that sharp edges stay sharp; a refinement round moves only the
+vertices it adds.
 """
 
 from __future__ import annotations
@@ -138,7 +142,8 @@ def _check_inputs(meshes, maps, names, features=None):
     if len(meshes) == 0:
         raise MultimorphError("remesh: no shapes given")
     if not features:
-        return *check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS), [None] * len(meshes)
+        names, shapes = check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS)
+        return names, shapes, [None] * len(shapes)
     return check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS,
                         also=lambda V, F, S: crease_arcs(V, F, S, features))
 
@@ -444,10 +449,10 @@ def remesh(
             known = [_carried(k, touched, E_old, E) for k in known]
             rounds += 1
             say("refine", rounds, 0)
-        # the last round estimated the final grid: its vertex gaps bound the report's distances
-        gaps = [k[3] for k in known]
         met = None if max_error is None else bool(met)
         zero_area = [_zero_area_faces(P[i], GF, diag[i]) for i in range(N)]
+        # the last round estimated the final grid: its vertex gaps bound the report's distances
+        gaps = [k[3] for k in known]
 
     if measured is None:
         measured = measure(report_only=True, gaps=gaps)
