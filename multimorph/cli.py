@@ -120,6 +120,9 @@ def _compatible_set(args, correspond=None):
 
 def _print_set_report(report, morphset):
     print(f"{len(morphset.names)} shapes, {morphset.P.shape[1]} vertices and {len(morphset.F)} faces each")
+    if report.get("feature_angle"):
+        print(f"{report['feature_vertices']} grid vertices moved onto creases (faces' normals over "
+              f"{report['feature_angle']:g}° apart)")
     for shape in report["shapes"]:
         hd = shape.get("hausdorff")
         print(f"{shape['name']}: {shape['input_vertices']} input vertices"

@@ -175,3 +175,17 @@ def test_cli_refuses_a_bad_crease_angle_before_any_work(tmp_path, capsys, monkey
     assert code == 2
     assert err.strip().count("\n") == 0 and "crease angle 200" in err
     assert "Traceback" not in err and not out.exists()
+
+
+def test_cli_says_how_many_grid_vertices_it_moved_onto_creases(tmp_path, capsys):
+    for name in ("cube", "sphere"):
+        write(tmp_path / f"{name}.obj", *make(name, 8))
+    inputs = [str(tmp_path / "cube.obj"), str(tmp_path / "sphere.obj")]
+    assert main(["remesh", *inputs, "--grid", "ico:3", "-o", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    report = json.loads((tmp_path / "a" / "report.json").read_text())
+    assert report["feature_vertices"] > 0
+    assert f"{report['feature_vertices']} grid vertices moved onto creases (faces' normals over 60° apart)" in out
+    assert main(["remesh", *inputs, "--grid", "ico:3", "--features", "0", "-o", str(tmp_path / "b")]) == 0
+    assert "creases" not in capsys.readouterr().out
+    assert json.loads((tmp_path / "b" / "report.json").read_text())["feature_vertices"] == 0
