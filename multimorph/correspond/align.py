@@ -55,7 +55,7 @@ from ..errors import MultimorphError
 from ..mesh.measure import cross, safe_exponent
 from ..sphere.quality import orientation  # det[a, b, c], accurate on tiny triangles; re-exported
 from .grids import normalize, plain_orientation, require_similar_units
-from .locate import barycentric, build_index, locate
+from .locate import EPS, barycentric, build_index, locate
 from .parallel import parallel_map
 
 MODES = ("none", "rigid", "auto", "warp")
@@ -916,8 +916,18 @@ class _FieldReader:
         self.index = build_index(S, F)
         self.S, self.F, self.f = S, F, f
 
-    def faces(self, points) -> np.ndarray:
-        return locate(self.S, self.F, points, index=self.index)[0]
+    def faces(self, points, start=None) -> np.ndarray:
+        """The triangles (k,) holding the points (k, 3); start (k,): triangles that held them a
+        moment ago, kept where they still do (a polish step moves them little), so that only the
+        points that left theirs are searched."""
+        if start is None:
+            return locate(self.S, self.F, points, index=self.index)[0]
+        p = normalize(points)
+        face = start.copy()
+        left = np.flatnonzero(np.einsum("kec,kc->ke", self.index.U[start], p).min(axis=1) < -EPS)
+        if left.size:
+            face[left] = locate(self.S, self.F, p[left], index=self.index)[0]
+        return face
 
     def at(self, face, points) -> np.ndarray:
         bary = barycentric(self.index, face, normalize(points))
@@ -946,7 +956,7 @@ def _polish_rotation(R, ref, S, f):
     found = {}
 
     def residual(x):
-        found["x"], found["face"] = x.copy(), ref.faces(points(x))
+        found["x"], found["face"] = x.copy(), ref.faces(points(x), found.get("face"))
         return ref.at(found["face"], points(x)) - fv
 
     def jacobian(x):
