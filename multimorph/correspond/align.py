@@ -55,7 +55,7 @@ from ..errors import MultimorphError
 from ..mesh.measure import cross, safe_exponent
 from ..sphere.quality import orientation  # det[a, b, c], accurate on tiny triangles; re-exported
 from .grids import normalize, plain_orientation, require_similar_units
-from .locate import EPS, barycentric, build_index, locate
+from .locate import EPS, barycentric_in, build_index, locate
 from .parallel import parallel_map
 
 MODES = ("none", "rigid", "auto", "warp")
@@ -929,9 +929,16 @@ class _FieldReader:
             face[left] = locate(self.S, self.F, p[left], index=self.index)[0]
         return face
 
-    def at(self, face, points) -> np.ndarray:
-        bary = barycentric(self.index, face, normalize(points))
-        return np.einsum("kj,kj->k", bary, self.f[self.F[face]])
+    def at(self, face, points, rows=None) -> np.ndarray:
+        """The linear pieces of the triangles `face` (k,) read at the points (k, 3); rows: those
+        triangles' `pieces`, if known."""
+        C, values = self.pieces(face) if rows is None else rows
+        return np.einsum("kj,kj->k", barycentric_in(C, normalize(points)), values)
+
+    def pieces(self, face):
+        """What `at` reads of the triangles `face` (k,): their edge cross products (k, 3, 3) and
+        corner values (k, 3)."""
+        return self.index.C[face], self.f[self.F[face]]
 
     def __call__(self, points) -> np.ndarray:
         face, bary = locate(self.S, self.F, points, index=self.index)
@@ -961,8 +968,9 @@ def _polish_rotation(R, ref, S, f):
 
     def jacobian(x):
         face = found["face"] if np.array_equal(found.get("x"), x) else ref.faces(points(x))
+        rows = ref.pieces(face)  # gathered once for the six reads
         step = np.eye(3) * POLISH_STEP
-        return np.stack([(ref.at(face, points(x + e)) - ref.at(face, points(x - e))) / (2 * POLISH_STEP)
+        return np.stack([(ref.at(face, points(x + e), rows) - ref.at(face, points(x - e), rows)) / (2 * POLISH_STEP)
                          for e in step], axis=1)
 
     x = least_squares(residual, Rotation.from_matrix(R).as_rotvec(), jac=jacobian, max_nfev=FIELD_POLISH_NFEV,

@@ -143,7 +143,11 @@ def barycentric(index, faces, p) -> np.ndarray:
     """Barycentric coordinates (k, 3) of the central projection of unit vectors p (k, 3) onto the
     flat triangles `faces` (k,): the weights w with w . [a, b, c] parallel to p, sum 1, clipped at 0
     for points accepted within the edge tolerance."""
-    C = index.C[faces]
+    return barycentric_in(index.C[faces], p)
+
+
+def barycentric_in(C, p) -> np.ndarray:
+    """`barycentric` with the triangles' edge cross products C (k, 3, 3) (MapIndex.C rows) given."""
     w = np.stack(
         [np.einsum("ij,ij->i", C[:, 1], p), np.einsum("ij,ij->i", C[:, 2], p), np.einsum("ij,ij->i", C[:, 0], p)],
         axis=1,
