@@ -131,7 +131,8 @@ def _near_pairs(tree, chord, A, B):
     chord their longest chord. A vertex moves once, by at most that chord, so a midpoint by at
     most half of it; every point of a short arc is within its half chord (times 1 + its sagitta)
     of its midpoint."""
-    pairs = tree.sparse_distance_matrix(cKDTree(normalize(A + B)), 1.01 * 1.5 * chord + 1e-12, output_type="ndarray")
+    reach = 1.01 * 1.5 * chord + 1e-12
+    pairs = tree.sparse_distance_matrix(cKDTree(normalize(A + B)), reach, output_type="ndarray")
     return pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
 
 
