@@ -31,7 +31,7 @@ from ..mesh.measure import cross, safe_exponent
 from .grids import normalize, unique_edges
 
 FEATURE_ANGLE = 60.0  # degrees between the normals of a crease edge's two faces, default
-MIN_CHAIN = 4  # crease edges a connected run needs to count
+MIN_CHAIN = 8  # crease edges a connected run needs to count (4 let decimation noise in: decimated-max 0.113 -> 0.126 %)
 # a grid face around a moved vertex must keep det / (longest chord)^2 at least this (an
 # equilateral face has 0.87, a right isosceles one 0.5; 0.1 is a smallest angle of about 6 deg)
 MIN_QUALITY = 0.1
