@@ -55,7 +55,7 @@ from ..errors import MultimorphError
 from ..mesh.measure import cross, safe_exponent
 from ..sphere.quality import orientation  # det[a, b, c], accurate on tiny triangles; re-exported
 from .grids import normalize, plain_orientation, require_similar_units
-from .locate import EPS, barycentric_in, build_index, locate
+from .locate import EPS, barycentric_in, build_index, edge_scores, locate
 from .parallel import parallel_map
 
 MODES = ("none", "rigid", "auto", "warp")
@@ -924,7 +924,7 @@ class _FieldReader:
             return locate(self.S, self.F, points, index=self.index)[0]
         p = normalize(points)
         face = start.copy()
-        left = np.flatnonzero(np.einsum("kec,kc->ke", self.index.U[start], p).min(axis=1) < -EPS)
+        left = np.flatnonzero(edge_scores(self.index.U, start, p).min(axis=1) < -EPS)
         if left.size:
             face[left] = locate(self.S, self.F, p[left], index=self.index)[0]
         return face

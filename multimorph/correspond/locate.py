@@ -94,7 +94,7 @@ def build_index(S_map, F_map) -> MapIndex:
     return MapIndex(S, F, C, U, face_neighbors(F), cKDTree(centroid, balanced_tree=False))
 
 
-def _scores(U, faces, p):
+def edge_scores(U, faces, p):
     """Signed sines (..., 3) of p's angular distances to the three edge circles of `faces`."""
     return np.einsum("...ec,...c->...e", U[faces], p)
 
@@ -103,7 +103,7 @@ def _best_of(index, p, k):
     k = min(k, len(index.F))
     _, cand = index.tree.query(p, k=k, workers=-1 if len(p) >= THREADED_QUERY else 1)
     cand = cand.reshape(len(p), k)
-    s = _scores(index.U, cand, p[:, None, :])
+    s = edge_scores(index.U, cand, p[:, None, :])
     score = np.minimum(np.minimum(s[..., 0], s[..., 1]), s[..., 2])
     j = score.argmax(axis=1)
     rows = np.arange(len(p))
@@ -121,7 +121,7 @@ def _walk(index, p, face, score, max_steps):
     for _ in range(max_steps):
         if active.size == 0:
             break
-        s = _scores(index.U, cur[active], p[active])
+        s = edge_scores(index.U, cur[active], p[active])
         sc = s.min(axis=1)
         better = sc > best_score[active]
         best[active[better]] = cur[active[better]]
