@@ -114,6 +114,13 @@ def _closest_on_arcs(X, A, B) -> np.ndarray:
     return np.where(inside[:, None], T, nearer)
 
 
+def _circles_meet(A, B, P, Q) -> np.ndarray:
+    """Where the great circles through A, B and through P, Q (each (k, 3)) meet (k, 3): of the two
+    opposite points, the one on the side of the short arc P-Q."""
+    x = normalize(cross(cross(A, B), cross(P, Q)))
+    return x * np.sign(np.einsum("ij,ij->i", x, P + Q))[:, None]
+
+
 def _pieces(A, B, longest):
     """The arcs A-B (each (k, 3)) cut into pieces no longer (as chords) than `longest`, on the same
     great circles: (A', B') (k', 3)."""
@@ -253,8 +260,7 @@ def snap_to_features(GS, GF, creases, movable=None, E=None):
             if not hit.any():
                 break
             ends = E[edge[hit]]
-            x = normalize(cross(cross(A[arc[hit]], B[arc[hit]]), cross(GS[ends[:, 0]], GS[ends[:, 1]])))
-            x *= np.sign(np.einsum("ij,ij->i", x, GS[ends[:, 0]] + GS[ends[:, 1]]))[:, None]
+            x = _circles_meet(A[arc[hit]], B[arc[hit]], GS[ends[:, 0]], GS[ends[:, 1]])
             # the endpoint nearer the crossing, or the other where that one is locked or could
             # not move in the last pass
             near0 = np.einsum("ij,ij->i", GS[ends[:, 0]], x) >= np.einsum("ij,ij->i", GS[ends[:, 1]], x)
@@ -294,8 +300,7 @@ def _meetings(GS, owner, earlier, A, B, chord):
         pairs = cKDTree(normalize(A + B)).sparse_distance_matrix(cKDTree(normalize(P + Q)), reach,
                                                                    output_type="ndarray")
         i, j = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-        x = normalize(cross(cross(A[i], B[i]), cross(P[j], Q[j])))
-        x *= np.sign(np.einsum("ij,ij->i", x, A[i] + B[i]))[:, None]
+        x = _circles_meet(P[j], Q[j], A[i], B[i])
         x = x[_between(A[i], B[i], x) & _between(P[j], Q[j], x) & np.all(np.isfinite(x), axis=1)]
         if len(x) == 0:
             continue
