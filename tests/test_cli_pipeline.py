@@ -81,6 +81,22 @@ def test_bad_input_is_one_line_and_status_2(tmp_path, capsys, monkeypatch, argv,
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("grid, needle", [("uv:100000x100000", "more than the 655362"), ("ico:9", "between 0 and 8"),
+                                          ("template:2", "no input 2"), ("missing-grid.obj", "missing-grid.obj")])
+def test_a_bad_grid_is_refused_before_the_embedding(tmp_path, capsys, monkeypatch, grid, needle):
+    import multimorph.correspond.compatible as compatible
+
+    def embedding(*args, **kwargs):
+        raise AssertionError("embedded before the grid was checked")
+
+    monkeypatch.setattr(compatible, "embed_for_alignment", embedding)
+    monkeypatch.chdir(tmp_path)
+    spot, bunny = MESHES / "genus0" / "spot.obj", MESHES / "genus0" / "bunny.obj"
+    code, _, err = _run(capsys, "remesh", spot, bunny, "--grid", grid, "-o", "out")
+    assert code == 2 and err.count("\n") == 1 and needle in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_inputs_that_share_faces_are_used_as_they_are():
     from multimorph.correspond.compatible import load_inputs
 

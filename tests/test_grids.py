@@ -103,6 +103,17 @@ def test_uv_sphere_rejects_too_few(m, p):
         uv_sphere(m, p)
 
 
+def test_uv_sphere_is_capped_at_the_grid_vertex_limit():
+    from multimorph.correspond.grids import MAX_GRID_VERTICES
+
+    # 1024 x 640 + 2 is the limit exactly (ico:8's count); one parallel more is refused before
+    # anything is allocated (uv:100000x100000 asked numpy for 75 GiB)
+    assert len(uv_sphere(1024, 640)[0]) == MAX_GRID_VERTICES == len(icosphere(8)[0])
+    for m, p in [(1024, 641), (100000, 100000)]:
+        with pytest.raises(MultimorphError, match=f"uv:{m}x{p}: {m * p + 2} vertices is more than the 655362"):
+            parse_grid(f"uv:{m}x{p}")
+
+
 def test_parse_grid_specs():
     g = parse_grid("ico:3")
     assert len(g.S) == 642 and g.template is None and g.spec == "ico:3"

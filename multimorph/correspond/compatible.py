@@ -18,7 +18,7 @@ from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh, conformal_starts
 from .features import FEATURE_ANGLE, check_angle
-from .grids import DEFAULT_GRID, require_similar_units
+from .grids import DEFAULT_GRID, early_grid, require_similar_units
 from .landmarks import read_landmarks
 from .morphset import MorphSet, load_morphset
 from .parallel import parallel_map
@@ -110,6 +110,8 @@ def make_compatible(
     if len(meshes) < 2:
         raise MultimorphError("at least two shapes are needed to make a compatible set")
     check_angle(features)
+    if correspond == "remesh":
+        grid = early_grid(grid, len(meshes))
     seconds = {}
     start = time.perf_counter()
     # every stage works on shapes far out of the float range's middle scaled by a power of two

@@ -27,6 +27,7 @@ from ..mesh.measure import SAFE_RANGE, cross
 # the default: ico:5's vertex count, placed where the shapes need them (3-11x less error on the genus0 meshes)
 DEFAULT_GRID = "adaptive:10242"
 MAX_ICO_LEVEL = 8  # ico:8 has 655,362 vertices; beyond that the outputs stop being practical
+MAX_GRID_VERTICES = 10 * 4**MAX_ICO_LEVEL + 2  # the most vertices any generated grid may have
 
 
 @dataclass(frozen=True)
@@ -213,6 +214,9 @@ def uv_sphere(meridians: int, parallels: int) -> tuple[np.ndarray, np.ndarray]:
     M, P = int(meridians), int(parallels)
     if M < 3 or P < 1:
         raise MultimorphError(f"uv:{M}x{P}: a uv grid needs at least 3 meridians and 1 parallel")
+    if M * P + 2 > MAX_GRID_VERTICES:
+        raise MultimorphError(f"uv:{M}x{P}: {M * P + 2} vertices is more than the {MAX_GRID_VERTICES} a grid may "
+                              "have; give fewer meridians or parallels (e.g. uv:256x128)")
     theta = np.pi * np.arange(1, P + 1) / (P + 1)
     phi = 2.0 * np.pi * np.arange(M) / M
     st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
@@ -304,6 +308,28 @@ _TEMPLATE = re.compile(r"template:(-?\d+)")
 _ADAPTIVE = re.compile(r"adaptive:(\d+)")
 
 
+def _template_index(text, count) -> int:
+    """K of a "template:K" spec, checked against the number of inputs."""
+    k = int(_TEMPLATE.fullmatch(text).group(1))
+    if not 0 <= k < count:
+        raise MultimorphError(
+            f"{text}: there is no input {k}; K is 0-based and must be between 0 and {count - 1}"
+            if count
+            else f"{text}: there are no inputs to take the template from"
+        )
+    return k
+
+
+def early_grid(spec, count):
+    """A grid spec checked before any sphere map exists, so that a bad one is refused before the
+    embedding: the parsed `Grid` (made or read once, and handed on to `remesh`), or for template:K,
+    whose grid is input K's map, the spec itself once K is known to name one of the count inputs."""
+    if is_template(spec):
+        _template_index(str(spec).strip(), count)
+        return spec
+    return parse_grid(spec)
+
+
 def parse_grid(spec, maps=()) -> Grid:
     """The common grid a spec names ("ico:L", "adaptive:K", "uv:MxP", "template:K", or a mesh file
     path). An adaptive grid's S, F are its start; `remesh` refines it to its budget.
@@ -325,10 +351,8 @@ def parse_grid(spec, maps=()) -> Grid:
         return Grid(S, F, None, text)
     if m := _ADAPTIVE.fullmatch(text):
         k = int(m.group(1))
-        if not 162 <= k <= 10 * 4**MAX_ICO_LEVEL + 2:
-            raise MultimorphError(
-                f"{text}: an adaptive grid needs between 162 and {10 * 4**MAX_ICO_LEVEL + 2} vertices"
-            )
+        if not 162 <= k <= MAX_GRID_VERTICES:
+            raise MultimorphError(f"{text}: an adaptive grid needs between 162 and {MAX_GRID_VERTICES} vertices")
         # start a quarter of the way: coarse enough to leave most vertices to the refinement,
         # fine enough that its error estimate sees every feature
         level = 1
@@ -336,14 +360,8 @@ def parse_grid(spec, maps=()) -> Grid:
             level += 1
         S, F = icosphere(level)
         return Grid(S, F, None, text, budget=k)
-    if m := _TEMPLATE.fullmatch(text):
-        k = int(m.group(1))
-        if not 0 <= k < len(maps):
-            raise MultimorphError(
-                f"{text}: there is no input {k}; K is 0-based and must be between 0 and {len(maps) - 1}"
-                if maps
-                else f"{text}: there are no inputs to take the template from"
-            )
+    if _TEMPLATE.fullmatch(text):
+        k = _template_index(text, len(maps))
         S, F = maps[k]
         return Grid(normalize(S), np.asarray(F, dtype=np.int64), k, text)
     from ..mesh.formats import FORMATS
