@@ -222,7 +222,9 @@ def _add_set_options(p, correspond=True):
                         f"template:K (0-based input K) or a sphere mesh file (default {DEFAULT_GRID})")
     p.add_argument("--max-error", type=float, default=None, metavar="E",
                    help="refine the grid until every shape is within E of the bounding-box diagonal")
-    p.add_argument("--max-vertices", type=int, default=None, metavar="N", help="stop refining at N vertices")
+    p.add_argument("--max-vertices", type=int, default=None, metavar="N",
+                   help="stop refining at N vertices (with --max-error: default 100000; an adaptive:K grid "
+                        "stops at the smaller of K and N)")
     p.add_argument("--features", type=float, default=FEATURE_ANGLE, metavar="DEG",
                    help=f"move grid vertices onto the creases whose faces' normals differ by more than DEG degrees, "
                         f"so that sharp edges stay sharp (default {FEATURE_ANGLE:g}; 0: off)")

@@ -81,9 +81,15 @@ def test_bad_input_is_one_line_and_status_2(tmp_path, capsys, monkeypatch, argv,
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("grid, needle", [("uv:100000x100000", "more than the 655362"), ("ico:9", "between 0 and 8"),
-                                          ("template:2", "no input 2"), ("missing-grid.obj", "missing-grid.obj")])
-def test_a_bad_grid_is_refused_before_the_embedding(tmp_path, capsys, monkeypatch, grid, needle):
+@pytest.mark.parametrize("options, needle", [
+    (["--grid", "uv:100000x100000"], "more than the 655362"), (["--grid", "ico:9"], "between 0 and 8"),
+    (["--grid", "template:2"], "no input 2"), (["--grid", "missing-grid.obj"], "missing-grid.obj"),
+    # a vertex cap that nothing would reach (the default adaptive grid gave 10242 vertices for 3)
+    (["--max-vertices", "3"], "the adaptive:10242 grid starts with 2562 vertices"),
+    (["--grid", "ico:3", "--max-vertices", "5000"], "the ico:3 grid is not refined; give a max_error"),
+    (["--grid", "ico:3", "--max-error", "0.01", "--max-vertices", "600"], "starts with 642 vertices"),
+    (["--max-error", "-1"], "max_error must be positive")])
+def test_bad_grid_options_are_refused_before_the_embedding(tmp_path, capsys, monkeypatch, options, needle):
     import multimorph.correspond.compatible as compatible
 
     def embedding(*args, **kwargs):
@@ -92,7 +98,7 @@ def test_a_bad_grid_is_refused_before_the_embedding(tmp_path, capsys, monkeypatc
     monkeypatch.setattr(compatible, "embed_for_alignment", embedding)
     monkeypatch.chdir(tmp_path)
     spot, bunny = MESHES / "genus0" / "spot.obj", MESHES / "genus0" / "bunny.obj"
-    code, _, err = _run(capsys, "remesh", spot, bunny, "--grid", grid, "-o", "out")
+    code, _, err = _run(capsys, "remesh", spot, bunny, *options, "-o", "out")
     assert code == 2 and err.count("\n") == 1 and needle in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
 

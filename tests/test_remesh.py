@@ -352,6 +352,26 @@ def test_morphset_validation():
     assert np.array_equal(G, F) and V.shape == (42, 3)
 
 
+def test_vertex_cap_of_each_grid_and_bound():
+    from multimorph.correspond.grids import parse_grid
+    from multimorph.correspond.remesh import DEFAULT_MAX_VERTICES, vertex_cap
+
+    ico, adaptive = parse_grid("ico:3"), parse_grid("adaptive:10242")
+    assert vertex_cap(ico) is None and vertex_cap(ico, max_error=0.01) == DEFAULT_MAX_VERTICES
+    assert vertex_cap(ico, 0.01, 642) == 642 and vertex_cap(ico, 0.01, 5000) == 5000
+    assert vertex_cap(adaptive) == 10242 and vertex_cap(adaptive, 0.01) == 10242
+    assert vertex_cap(adaptive, None, 4000) == 4000 and vertex_cap(adaptive, 0.01, 50000) == 10242
+    with pytest.raises(MultimorphError, match="the ico:3 grid is not refined"):
+        vertex_cap(ico, None, 5000)
+    with pytest.raises(MultimorphError, match="max_vertices 641: the ico:3 grid starts with 642 vertices"):
+        vertex_cap(ico, 0.01, 641)
+    with pytest.raises(MultimorphError, match="adaptive:10242 grid starts with 2562"):
+        vertex_cap(adaptive, None, 2000)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(MultimorphError, match="max_error must be positive"):
+            vertex_cap(ico, bad)
+
+
 def test_adaptive_grid_spec():
     from multimorph.correspond.grids import parse_grid
 
@@ -382,6 +402,9 @@ def test_adaptive_grid_beats_the_uniform_grid_of_equal_size(spot):
     assert ra["max_vertices"] == 2562 and ra["max_error_met"] is None and ra["refinement_rounds"] > 0
     assert ra["shapes"][0]["hausdorff"] < 0.5 * ru["shapes"][0]["hausdorff"]
     assert_watertight_outward(ms.P, ms.F)
+    # max_vertices below K caps it (it was ignored: K replaced it)
+    capped, rc = remesh([(V, F)], [S], grid="adaptive:2562", max_vertices=1500, samples=5000)
+    assert rc["max_vertices"] == 1500 and 1500 - 16 <= capped.P.shape[1] <= 1500
 
 
 def test_refinement_splits_the_edges_long_on_the_surface():

@@ -18,7 +18,7 @@ from ..mesh.repair import repair as repair_mesh
 from ..sphere.embed import DEFAULT_METHOD, embed
 from .align import DEFAULT_MODE, align_for_remesh, conformal_starts
 from .features import FEATURE_ANGLE, check_angle
-from .grids import DEFAULT_GRID, early_grid, require_similar_units
+from .grids import DEFAULT_GRID, early_grid, is_template, require_similar_units
 from .landmarks import read_landmarks
 from .morphset import MorphSet, load_morphset
 from .parallel import parallel_map
@@ -111,7 +111,11 @@ def make_compatible(
         raise MultimorphError("at least two shapes are needed to make a compatible set")
     check_angle(features)
     if correspond == "remesh":
+        from .remesh import vertex_cap
+
         grid = early_grid(grid, len(meshes))
+        if not is_template(grid):
+            vertex_cap(grid, max_error, max_vertices)
     seconds = {}
     start = time.perf_counter()
     # every stage works on shapes far out of the float range's middle scaled by a power of two
@@ -132,11 +136,10 @@ def make_compatible(
 
     start = time.perf_counter()
     if correspond == "remesh":
-        from .remesh import DEFAULT_MAX_VERTICES, remesh
+        from .remesh import remesh
 
-        morphset, report = remesh(meshes, maps, grid=grid, max_error=max_error,
-                                  max_vertices=max_vertices or DEFAULT_MAX_VERTICES, names=names, progress=progress,
-                                  features=features)
+        morphset, report = remesh(meshes, maps, grid=grid, max_error=max_error, max_vertices=max_vertices, names=names,
+                                  progress=progress, features=features)
     else:
         from .merge import DEFAULT_STRATEGY, merge
 

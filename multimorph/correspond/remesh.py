@@ -260,12 +260,33 @@ def _sampled(shape, P, GF, samples, gaps=None):
     return h, rms, err
 
 
+def vertex_cap(grid, max_error=None, max_vertices=None) -> int | None:
+    """The vertex count at which the refinement of a `Grid` stops: the smaller of an adaptive
+    grid's budget and max_vertices (either alone where the other is not given), DEFAULT_MAX_VERTICES
+    where max_error alone asks for refinement, None where nothing refines. Raises MultimorphError
+    where max_error is not positive, or where max_vertices is given but cannot hold: a cap that
+    nothing would reach is a mistake worth telling, not a setting to ignore."""
+    if max_error is not None and not float(max_error) > 0:
+        raise MultimorphError(f"remesh: max_error must be positive, got {float(max_error)}")
+    if max_error is None and grid.budget is None:
+        if max_vertices is not None:
+            raise MultimorphError(f"max_vertices {int(max_vertices)}: the {grid.spec} grid is not refined; give a "
+                                  "max_error too, or an adaptive:K grid")
+        return None
+    if max_vertices is None:
+        return DEFAULT_MAX_VERTICES if grid.budget is None else grid.budget
+    if int(max_vertices) < len(grid.S):
+        raise MultimorphError(f"max_vertices {int(max_vertices)}: the {grid.spec} grid starts with {len(grid.S)} "
+                              "vertices; give at least that many, or a coarser grid")
+    return int(max_vertices) if grid.budget is None else min(grid.budget, int(max_vertices))
+
+
 def remesh(
     meshes,
     maps,
     grid=DEFAULT_GRID,
     max_error=None,
-    max_vertices: int = DEFAULT_MAX_VERTICES,
+    max_vertices: int | None = None,
     names=None,
     progress=None,
     samples: int = DEFAULT_SAMPLES,
@@ -278,8 +299,10 @@ def remesh(
     "adaptive:10242", "uv:64x32", "template:K" with K 0-based, a sphere mesh file) or an (S, F)
     pair. max_error: if given, refine the grid until every shape's two-sided Hausdorff distance to
     its original is at most max_error times its bounding-box diagonal, or the grid has
-    max_vertices vertices. An adaptive:K grid refines to K vertices (K replaces max_vertices),
-    splitting the faces with the largest error estimate, or until max_error is met if given.
+    max_vertices vertices (default DEFAULT_MAX_VERTICES). An adaptive:K grid refines to K
+    vertices (or max_vertices, if given and fewer), splitting the faces with the largest error
+    estimate, or until max_error is met if given. A max_vertices that cannot hold (nothing
+    refines, or the grid has more vertices already) is refused (`vertex_cap`).
     progress: called as progress(stage, done, total) (total 0 when unknown). samples: area
     samples per surface for the distances (see `multimorph.mesh.distance.hausdorff`). features:
     the crease angle in degrees (`features.snap_to_features`; None or 0: none) of the creases the
@@ -312,13 +335,10 @@ def remesh(
     GS, GF = g.S, g.F  # parse_grid has checked file grids; template maps are checked above
     grid_seconds = time.perf_counter() - t
 
-    if g.budget is not None:
-        max_vertices = g.budget
+    max_vertices = vertex_cap(g, max_error, max_vertices)
     if max_error is not None:
         max_error = float(max_error)
-        if not max_error > 0:
-            raise MultimorphError(f"remesh: max_error must be positive, got {max_error}")
-    refining = max_error is not None or g.budget is not None
+    refining = max_vertices is not None
     snapped = np.zeros(len(GS), dtype=bool)
     if snapping:
         # the grid's vertices onto the creases before any is placed; a refinement round moves
@@ -364,7 +384,7 @@ def remesh(
     # one shape per forked worker process (`parallel.parallel_map`); without refinement each does
     # all of its shape's work at once, locating and then the report's distances (a shape of 50k
     # vertices to ico:6: about 0.5 s of work), so that the processes are forked once
-    grid_size = max(len(GS), max_vertices if refining else 0)
+    grid_size = max(len(GS), max_vertices or 0)
     parallel = sum(len(V) for V, _, _ in shapes) + N * (grid_size + 2 * samples) >= PARALLEL_MIN_POINTS
     sizes = [len(V) for V, _, _ in shapes]  # the largest shapes first
     rounds, met, estimate, measured, gaps = 0, None, None, None, None
@@ -480,7 +500,7 @@ def remesh(
         "grid_faces": int(len(GF)),
         "template": g.template,
         "max_error": max_error,
-        "max_vertices": int(max_vertices) if max_error is not None or g.budget is not None else None,
+        "max_vertices": max_vertices,
         "refinement_rounds": rounds,
         "max_error_met": met,
         "error_estimate": estimate,
