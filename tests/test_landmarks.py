@@ -102,6 +102,28 @@ def test_bad_files_name_the_file_and_the_defect(tmp_path, content, message):
     assert "\n" not in text
 
 
+def test_a_key_that_names_two_inputs_is_refused(tmp_path):
+    names = ["a/x.obj", "b/x.obj"]
+    out = read_landmarks(write(tmp_path, json.dumps({"landmarks": {"b/x.obj": [2], "a/x.obj": [1]}})), names, COUNTS)
+    assert [x.tolist() for x in out] == [[1], [2]]
+    with pytest.raises(MultimorphError, match='"x.obj" names 2 inputs \\(a/x.obj, b/x.obj\\); key them by their paths'):
+        read_landmarks(write(tmp_path, json.dumps({"landmarks": {"x.obj": [1], "b/x.obj": [2]}})), names, COUNTS)
+
+
+def test_the_commands_match_keys_by_file_name(tmp_path, monkeypatch):
+    """What a command's INPUT... reads: keys by file name ("spot.obj", as the format's example
+    has them), by stem or by path as given; the shapes' names alone (stems) missed "spot.obj"."""
+    import multimorph.correspond.compatible as compatible
+
+    bunny = MESHES / "genus0" / "bunny.obj"
+    seen = {}
+    monkeypatch.setattr(compatible, "make_compatible", lambda meshes, names, landmarks=None, **kw: seen.update(
+        names=names, landmarks=[x.tolist() for x in landmarks]))
+    for keys in ({"spot.obj": [5, 9], "bunny.obj": [7, 3]}, {"bunny": [7, 3], str(SPOT): [5, 9]}):
+        compatible.load_inputs([SPOT, bunny], landmarks_file=write(tmp_path, json.dumps({"landmarks": keys})))
+        assert seen == {"names": ["spot", "bunny"], "landmarks": [[5, 9], [7, 3]]}
+
+
 def test_huge_and_missing_files(tmp_path, monkeypatch):
     monkeypatch.setattr(landmarks, "MAX_BYTES", 1000)
     path = write(tmp_path, json.dumps({"landmarks": [list(range(300)), list(range(300))]}))

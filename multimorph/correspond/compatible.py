@@ -176,5 +176,6 @@ def load_inputs(paths, landmarks_file=None, repair=False, **options) -> tuple[Mo
         require_sphere_topology(V, F, str(path))
     landmarks = None
     if landmarks_file is not None:
-        landmarks = read_landmarks(landmarks_file, names, [len(V) for V, _ in meshes])
+        # keyed by path as given, file name or stem (the names alone would miss "cat.obj")
+        landmarks = read_landmarks(landmarks_file, [str(p) for p in paths], [len(V) for V, _ in meshes])
     return make_compatible(meshes, names, landmarks=landmarks, **options)

@@ -106,12 +106,9 @@ def check_landmarks(landmarks, vertex_counts, names=None, source="landmarks") ->
     return out
 
 
-def _match(key, names):
-    for i, name in enumerate(names):
-        p = Path(name)
-        if key in (name, p.name, p.stem):
-            return i
-    return None
+def _matches(key, names) -> list[int]:
+    """The inputs (indices) a mapping key names: by path as given, file name or file name without extension."""
+    return [i for i, name in enumerate(names) if key in (name, Path(name).name, Path(name).stem)]
 
 
 def read_landmarks(path, names, vertex_counts) -> list[np.ndarray]:
@@ -138,9 +135,13 @@ def read_landmarks(path, names, vertex_counts) -> list[np.ndarray]:
     if isinstance(doc, dict):
         lists = [None] * len(names)
         for key, value in doc.items():
-            i = _match(key, names)
-            if i is None:
+            found = _matches(key, names)
+            if not found:
                 _fail(path, f"\"{key[:80]}\" names none of the inputs ({', '.join(Path(n).name for n in names)})")
+            if len(found) > 1:
+                _fail(path, f"\"{key[:80]}\" names {len(found)} inputs ({', '.join(names[i] for i in found)}); "
+                            "key them by their paths as given")
+            i = found[0]
             if lists[i] is not None:
                 _fail(path, f"{names[i]} is given landmarks twice")
             lists[i] = value
