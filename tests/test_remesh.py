@@ -336,6 +336,32 @@ def test_load_rejects_empty_and_missing(tmp_path):
         load_morphset(tmp_path)
 
 
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d["shapes"][0].update(file="../outside.obj"), "shape 0's file '../outside.obj' is not a file in the folder"),
+    (lambda d: d["shapes"][1].update(file=str(MESHES / "genus0" / "spot.obj")), "shape 1's file '/"),
+    (lambda d: d["shapes"].extend([d["shapes"][0]] * 100_000), "shapes 0 and 2 are both 'a.obj'"),
+    (lambda d: d.update(version=2), "manifest version 2; this multimorph reads version 1 and earlier"),
+    (lambda d: d.update(vertices=10**15), "it says 1000000000000000 vertices, but a.obj has 42"),
+    (lambda d: d.update(faces=7), "it says 7 faces, but a.obj has 80"),
+    (lambda d: d["shapes"][0].update(name=7), "shape 0 needs a \"name\" and a \"file\", both text"),
+    (lambda d: d.update(shapes={"a": "a.obj"}), "no \"shapes\" list"),
+])
+def test_load_refuses_a_hostile_manifest(tmp_path, change, message):
+    """A morph set folder from elsewhere must not read files outside itself, one file for many
+    shapes (100,000 entries read one mesh 100,000 times and stacked them), nor a later format."""
+    S, F = icosphere(1)
+    (tmp_path / "set").mkdir()
+    write(tmp_path / "outside.obj", S, F)
+    save_morphset(tmp_path / "set", MorphSet(["a", "b"], F, np.stack([S, 2 * S])))
+    manifest = tmp_path / "set" / "morphset.json"
+    doc = json.loads(manifest.read_text())
+    change(doc)
+    manifest.write_text(json.dumps(doc))
+    with pytest.raises(MeshFormatError) as info:
+        load_morphset(tmp_path / "set")
+    assert str(info.value).startswith(f"{manifest}: ") and message in str(info.value)
+
+
 def test_morphset_validation():
     S, F = icosphere(1)
     with pytest.raises(MultimorphError, match="2 names for 1 shapes"):

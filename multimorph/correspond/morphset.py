@@ -22,6 +22,8 @@ import numpy as np
 from ..errors import MeshFormatError, MeshTopologyError, MultimorphError
 
 MANIFEST = "morphset.json"
+VERSION = 1  # of the manifest
+MAX_MANIFEST_BYTES = 16 * 1024 * 1024
 REPORT = "report.json"
 _NAME = re.compile(r"[^/\\\x00]+")
 
@@ -103,7 +105,7 @@ def save_morphset(directory, morphset: MorphSet, fmt: str = "obj", report=None) 
         paths.append(path)
     manifest = {
         "format": "multimorph-morphset",
-        "version": 1,
+        "version": VERSION,
         "mesh_format": ext[1:],
         "shapes": [{"name": n, "file": p.name} for n, p in zip(morphset.names, paths)],
         "vertices": int(morphset.P.shape[1]),
@@ -116,19 +118,41 @@ def save_morphset(directory, morphset: MorphSet, fmt: str = "obj", report=None) 
 
 
 def _manifest_files(directory: Path):
+    """Names, files and the stated (vertices, faces) (None where not given) of a manifest. A
+    folder from elsewhere is refused where it would read files outside itself, read one file for
+    many shapes (a small manifest could ask for any amount of memory) or is of a later version."""
+    from ..mesh.io import read_limited
+
     path = directory / MANIFEST
+    data = read_limited(path, MAX_MANIFEST_BYTES, "manifest")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        shapes = data["shapes"]
-        names = [str(s["name"]) for s in shapes]
-        files = [directory / str(s["file"]) for s in shapes]
-    except OSError as exc:
-        raise MeshFormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    except (ValueError, KeyError, TypeError) as exc:
-        raise MeshFormatError(f"{path}: not a morph set manifest ({exc})") from None
+        doc = json.loads(data.decode("utf-8-sig"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise MeshFormatError(f"{path}: not a morph set manifest ({str(exc)[:80] or 'nested too deeply'})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("shapes"), list):
+        raise MeshFormatError(f"{path}: not a morph set manifest (no \"shapes\" list)")
+    version = doc.get("version", VERSION)
+    if not isinstance(version, int) or isinstance(version, bool) or version > VERSION:
+        raise MeshFormatError(f"{path}: manifest version {json.dumps(version)[:20]}; this multimorph reads version "
+                              f"{VERSION} and earlier: update multimorph")
+    names, files = [], []
+    for k, shape in enumerate(doc["shapes"]):
+        name = shape.get("name") if isinstance(shape, dict) else None
+        file = shape.get("file") if isinstance(shape, dict) else None
+        if not isinstance(name, str) or not isinstance(file, str):
+            raise MeshFormatError(f"{path}: shape {k} needs a \"name\" and a \"file\", both text")
+        if file in ("", ".", "..") or Path(file).name != file or "\\" in file:
+            raise MeshFormatError(f"{path}: shape {k}'s file '{file[:80]}' is not a file in the folder; a morph set "
+                                  "lists the file names of its own meshes")
+        if file in files:
+            raise MeshFormatError(f"{path}: shapes {files.index(file)} and {k} are both '{file[:80]}'; each shape "
+                                  "needs its own file")
+        names.append(name)
+        files.append(file)
     if not names:
         raise MeshFormatError(f"{path}: the manifest lists no shapes")
-    return names, files
+    stated = tuple(doc.get(key) if isinstance(doc.get(key), int) else None for key in ("vertices", "faces"))
+    return names, [directory / f for f in files], stated
 
 
 def _folder_files(directory: Path):
@@ -154,8 +178,9 @@ def load_morphset(directory) -> MorphSet:
     directory = Path(directory)
     if not directory.is_dir():
         raise MeshFormatError(f"{directory}: no such folder")
+    stated = (None, None)
     if (directory / MANIFEST).exists():
-        names, files = _manifest_files(directory)
+        names, files, stated = _manifest_files(directory)
     else:
         names, files = _folder_files(directory)
     P, F0 = [], None
@@ -173,4 +198,8 @@ def load_morphset(directory) -> MorphSet:
                 f"{path}: {what}; all shapes of a morph set must share their faces (remesh them first)"
             )
         P.append(V)
+    for what, stated_count, count in zip(("vertices", "faces"), stated, (len(P[0]), len(F0))):
+        if stated_count is not None and stated_count != count:
+            raise MeshFormatError(f"{directory / MANIFEST}: it says {stated_count} {what}, but {first.name} has "
+                                  f"{count}; the folder has changed since it was written")
     return MorphSet(names, F0, np.stack(P))
