@@ -218,6 +218,22 @@ def test_warp_to_given_targets_and_its_limits():
         landmark_targets([S, -S], [idx, idx])
 
 
+def test_a_stalled_warp_says_how_far_and_tries_only_what_differs(monkeypatch):
+    """Two landmarks asked to trade places cannot pass each other: the warp stalls, the message
+    says how far the farthest had to go, and on a map with nothing to enlarge the two tries from
+    an enlarged start (which would repeat the first two bit for bit) are skipped."""
+    S, F = icosphere(3)
+    idx = np.array([0, 5])
+    calls = []
+    flow = landmarks._flow
+    monkeypatch.setattr(landmarks, "_flow", lambda *a: calls.append(a[5:]) or flow(*a))
+    travel = np.degrees(np.arccos(S[0] @ S[5]))
+    with pytest.raises(MultimorphError, match=f"^m: the landmark warp stalls .* \\(landmark [01] has to move "
+                                              f"{travel:.0f}° on the sphere, the farthest\\)"):
+        warp_to_landmarks(S, F, idx, S[idx[::-1]], name="m")
+    assert calls == [(step, ramp) for step, ramp, inflate in landmarks.TRIES if not inflate]
+
+
 def smooth_warp(S, seed, amount):
     """S moved by a smooth random tangent field (a few Gaussian bumps), small enough to stay
     fold-free on an icosphere map."""

@@ -440,6 +440,8 @@ def warp_to_landmarks(S, F, idx, targets, name="map") -> np.ndarray:
             # has room to move them (a visible change of the map there, where it was degenerate)
             starts[inflate] = condition_map(X0, F, min_det=INFLATE_DET)
         start = starts[inflate]
+        if inflate and np.array_equal(start, X0):
+            continue  # nothing was enlarged: the flow would repeat a try that failed, bit for bit
         if inflate not in relaxers:
             relaxers[inflate] = _Relaxer(start, F, idx)
         relax = relaxers[inflate]
@@ -462,9 +464,12 @@ def warp_to_landmarks(S, F, idx, targets, name="map") -> np.ndarray:
             f"{name}: the landmarks reach their targets, but setting them there exactly would fold "
             "triangles finer than the float spacing; the sphere map is too degenerate around them"
         )
+    travel = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", X0[idx], T), -1.0, 1.0)))
+    far = int(np.argmax(travel))
     raise MultimorphError(
-        f"{name}: the landmark warp stalls {left:.3g} from its targets without folding the map; "
-        "check that the landmarks are listed in the same order for every mesh"
+        f"{name}: the landmark warp stalls {left:.3g} from its targets without folding the map (landmark {far} "
+        f"has to move {travel[far]:.0f}° on the sphere, the farthest); check that the landmarks are listed in the "
+        "same order for every mesh, or give fewer"
     )
 
 
