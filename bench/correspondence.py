@@ -21,6 +21,10 @@ can achieve at best with these sphere maps. The embedding column says which meth
 map (the default method, or the fallback embed used).
 
     .venv/bin/python bench/correspondence.py [--poses 1,3,5,7,9] [--grid ico:5] [--method conformal] [--align warp]
+        [--landmarks N]
+
+--landmarks N measures the second alignment with N landmarks instead of 8 (the goal's count); a
+pose whose landmark warp fails is reported as such, its columns left blank.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from multimorph.correspond.align import DEFAULT_MODE, MODES, align_for_remesh, c
 from multimorph.correspond.compatible import embed_for_alignment
 from multimorph.correspond.landmarks import farthest_points
 from multimorph.correspond.remesh import remesh
+from multimorph.errors import MultimorphError
 from multimorph.mesh.distance import point_mesh_distance, sample_surface
 from multimorph.mesh.io import read
 from multimorph.sphere.embed import DEFAULT_METHOD
@@ -106,6 +111,15 @@ def oracle(S0, F0, Sk, Fk, perm):
         return [A, transform_map(B, Fk, R=R)]
 
 
+def _stats(e) -> str:
+    """'mean p95' columns (%) of distances e, or blanks where there are none."""
+    return f"{100 * e.mean():7.2f} {100 * np.percentile(e, 95):7.2f}" if e is not None and e.size else f"{'-':>7s} {'-':>7s}"
+
+
+def _mean(e) -> str:
+    return f"{100 * e.mean():7.2f}" if e is not None and e.size else f"{'-':>7s}"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", default="lion-reference")
@@ -113,10 +127,13 @@ def main():
     ap.add_argument("--grid", default="ico:5")
     ap.add_argument("--method", default=DEFAULT_METHOD, help="embedding method (default: embed's default)")
     ap.add_argument("--align", choices=MODES, default=DEFAULT_MODE, help=f"alignment mode (default {DEFAULT_MODE})")
+    ap.add_argument("--landmarks", type=int, default=LANDMARKS,
+                    help=f"landmarks of the second alignment (default {LANDMARKS}, the goal's count)")
     args = ap.parse_args()
+    count = args.landmarks
     t_all = time.perf_counter()
     V0, F0 = read(FOLDER / f"{args.reference}.obj")
-    marks0 = farthest_points(V0, LANDMARKS, start=int(np.argmax(np.linalg.norm(V0 - V0.mean(0), axis=1))))
+    marks0 = farthest_points(V0, count, start=int(np.argmax(np.linalg.norm(V0 - V0.mean(0), axis=1))))
     print(f"correspondence on Sumner's lion poses: {args.reference} vs lion-0k, shuffled and moved, "
           f"embedding '{args.method}', --align {args.align}, grid {args.grid}")
     print("distance from the true correspondence, relative to pose k's bounding-box diagonal, over the grid vertices"
@@ -124,9 +141,9 @@ def main():
           " its area)\n")
     head = (f"  {'pose k':10s} {'mean %':>7s} {'p95 %':>7s} {'surface':>7s}   {'mean %':>7s} {'p95 %':>7s} {'surface':>7s}"
             f"   {'mean %':>7s}   {'embedding':18s} {'embed s':>7s} {'align s':>7s} {'marks s':>7s}")
-    print(f"  {'':10s} {'no landmarks':>23s}   {f'{LANDMARKS} landmarks':>23s}   {'oracle':>7s}")
+    print(f"  {'':10s} {'no landmarks':>23s}   {f'{count} landmarks':>23s}   {'oracle':>7s}")
     print(head)
-    rows = []
+    rows, failures = [], []
     for number, k in enumerate(int(x) for x in args.poses.split(",")):
         name = f"lion-{k:02d}"
         Vk, Fk = read(FOLDER / f"{name}.obj")
@@ -145,29 +162,44 @@ def main():
         maps = align_for_remesh(meshes, [S0, Sk], args.align, conformal=conformal, conformal_aligned=aligned)
         t_align = time.perf_counter() - t
         t = time.perf_counter()
-        marked = align_for_remesh(meshes, [S0, Sk], args.align, landmarks=[marks0, perm[marks0]], conformal=conformal,
-                                  conformal_aligned=aligned)
+        try:
+            marked = align_for_remesh(meshes, [S0, Sk], args.align, landmarks=[marks0, perm[marks0]],
+                                      conformal=conformal, conformal_aligned=aligned)
+        except MultimorphError as exc:  # a warp that stalls is a result of this table, not its end
+            marked = None
+            failures.append(f"{name}: {exc}")
         t_marks = time.perf_counter() - t
         out = []
         # the surface measure for the two alignments, not for the oracle
         for m, surface in ((maps, True), (marked, True), (oracle(S0, F0, Sk, Fm, perm), False)):
+            if m is None:
+                out += [None, None]
+                continue
             ms, _ = remesh(meshes, m, grid=args.grid, samples=0)
             out.append(errors(ms.P[0], ms.P[1], V0, F0, Vk, motion, diag))
             if surface:
                 out.append(surface_errors(ms.P[0], ms.P[1], ms.F, V0, F0, Vk, motion, diag))
         rows.append(out)
         e0, s0, e1, s1, e2 = out
-        print(f"  {name:10s} {100 * e0.mean():7.2f} {100 * np.percentile(e0, 95):7.2f} {100 * s0.mean():7.2f}   "
-              f"{100 * e1.mean():7.2f} {100 * np.percentile(e1, 95):7.2f} {100 * s1.mean():7.2f}   {100 * e2.mean():7.2f}   "
-              f"{method:18s} {t_embed:7.2f} {t_align:7.2f} {t_marks:7.2f}", flush=True)
-    e0, s0, e1, s1, e2 = (np.concatenate([r[i] for r in rows]) for i in range(5))
-    print(f"  {'all':10s} {100 * e0.mean():7.2f} {100 * np.percentile(e0, 95):7.2f} {100 * s0.mean():7.2f}   "
-          f"{100 * e1.mean():7.2f} {100 * np.percentile(e1, 95):7.2f} {100 * s1.mean():7.2f}   {100 * e2.mean():7.2f}")
+        print(f"  {name:10s} {_stats(e0)} {_mean(s0)}   {_stats(e1)} {_mean(s1)}   {_mean(e2)}   "
+              f"{method:18s} {t_embed:7.2f} {t_align:7.2f} {t_marks:7.2f}{'  warp failed' if marked is None else ''}",
+              flush=True)
+    e0, s0, e1, s1, e2 = (np.concatenate([r[i] for r in rows if r[i] is not None] or [np.zeros(0)]) for i in range(5))
+    if failures:
+        e1 = s1 = None  # over the other poses only, it would compare with no other column
+    print(f"  {'all':10s} {_stats(e0)} {_mean(s0)}   {_stats(e1)} {_mean(s1)}   {_mean(e2)}")
+    print(f"  {'goal':10s} {'<= 6.00':>7s} {'':>15s}   {'<= 3.00' if count == LANDMARKS else '':>7s}")
     ok0 = e0.mean() <= GOAL_MEAN["none"]
-    ok1 = e1.mean() <= GOAL_MEAN["8"]
-    print(f"  {'goal':10s} {'<= 6.00':>7s} {'':>15s}   {'<= 3.00':>7s}")
-    print(f"\n  without landmarks: mean {100 * e0.mean():.2f} % ({'meets' if ok0 else 'misses'} <= 6 %); "
-          f"with {LANDMARKS}: mean {100 * e1.mean():.2f} % ({'meets' if ok1 else 'misses'} <= 3 %)")
+    line = f"\n  without landmarks: mean {100 * e0.mean():.2f} % ({'meets' if ok0 else 'misses'} <= 6 %); with {count}: "
+    if failures:
+        line += f"the warp failed on {len(failures)} of {len(rows)} poses"
+    elif count == LANDMARKS:
+        line += f"mean {100 * e1.mean():.2f} % ({'meets' if e1.mean() <= GOAL_MEAN['8'] else 'misses'} <= 3 %)"
+    else:
+        line += f"mean {100 * e1.mean():.2f} % (the goal is stated for {LANDMARKS})"
+    print(line)
+    for failure in failures:
+        print(f"  {failure}")
     print(f"  total {time.perf_counter() - t_all:.1f} s ('embed s': both shapes of the pair, the reference embedded anew "
           "for each, as its area map starts from the pair's aligned conformal maps)")
 
