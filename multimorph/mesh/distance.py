@@ -8,9 +8,9 @@ than the typical one is covered by the cells of a square grid laid along its lon
 rho <= R of one of its pieces' centres, R one radius for the whole mesh. Each piece is lifted to
 4-d at height sqrt(R^2 - rho^2), so that the nearest pieces in 4-d are those whose balls come
 closest to holding the query point (power distance), and a point's nearest few prove its answer
-for most points near the surface; the others get every triangle with a piece centre closer than
-u + rho tested (u an upper bound of the distance), found for all points at once by one
-fixed-radius search between two KD-trees per group of similar u. A candidate's plane must be
+for most points near the surface, a longer list for most of the rest; the others get every
+triangle with a piece centre closer than u + rho tested (u an upper bound of the distance), found
+for all points at once by one fixed-radius search between two KD-trees per group of similar u. A candidate's plane must be
 within u too (most neighbours of the closest triangle tilt away). Queries run in Z-order, which
 keeps the tree in cache. Nothing loops over points or triangles in Python.
 """
@@ -23,6 +23,9 @@ from scipy.spatial import cKDTree
 from .measure import cross, safe_exponent
 
 NEIGHBOURS = 8  # nearest pieces (in 4-d) per point searched at once; points whose answer lies farther go to `_within`
+# the points those leave unproven (near a vertex of high valence, in a cover's overlapping cells) get
+# this many first, a cheaper search than `_within`'s, which only what is still unproven then needs
+MORE_NEIGHBOURS = 16
 REACH = 1.5  # the nearest pieces are searched within this many R
 WORKERS = 1  # KD-tree query threads
 CHUNK = 32768  # points per batch, to bound memory
@@ -288,15 +291,15 @@ def _within(search, p, bound):
     return best, closest, face
 
 
-def _fixed_candidates(search, p):
+def _fixed_candidates(search, p, neighbours=NEIGHBOURS):
     """Exact distance (r,), closest point (r, 3), face (r,) and proven (r,) for points p (r, 3)
-    from their NEIGHBOURS nearest pieces (in 4-d) within REACH * R: the first gives an upper bound
+    from their `neighbours` nearest pieces (in 4-d) within REACH * R: the first gives an upper bound
     u, then every other triangle of the list that could be closer (|p - c| - rho <= u, and its
     plane no farther than u) is tested, once. Proven where D - R >= the distance found for the
     farthest of them (or for REACH * R if fewer are that near), so that no piece outside the list
     can hold a closer point; the rest need `_within`."""
     n = len(search.owner)
-    k = min(NEIGHBOURS, n)
+    k = min(neighbours, n)
     reach = REACH * search.radius
     # a bounded search stops early (most points are far closer to the mesh than R)
     dc, cand = search.tree.query(_lifted(p), k=k, distance_upper_bound=reach, workers=WORKERS)
@@ -380,6 +383,10 @@ def _distances(search, p):
         ids = order[s : s + CHUNK]
         d[ids], q[ids], f[ids], proven = _fixed_candidates(search, p[ids])
         rest = ids[~proven]
+        if rest.size:
+            # the nearest MORE_NEIGHBOURS hold those of NEIGHBOURS: never a larger distance
+            d[rest], q[rest], f[rest], proven = _fixed_candidates(search, p[rest], MORE_NEIGHBOURS)
+            rest = rest[~proven]
         if rest.size:
             d2, q2, f2 = _within(search, p[rest], d[rest])
             found = f2 >= 0
