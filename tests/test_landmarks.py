@@ -228,8 +228,8 @@ def test_a_stalled_warp_says_how_far_and_tries_only_what_differs(monkeypatch):
     flow = landmarks._flow
     monkeypatch.setattr(landmarks, "_flow", lambda *a: calls.append(a[5:]) or flow(*a))
     travel = np.degrees(np.arccos(S[0] @ S[5]))
-    with pytest.raises(MultimorphError, match=f"^m: the landmark warp stalls .* \\(landmark [01] has to move "
-                                              f"{travel:.0f}° on the sphere, the farthest\\)"):
+    with pytest.raises(MultimorphError, match=f"^m: the landmark warp stalls .* \\(landmark [01], which has to move "
+                                              f"{travel:.0f}° on the sphere; the farthest has to move {travel:.0f}°\\)"):
         warp_to_landmarks(S, F, idx, S[idx[::-1]], name="m")
     assert calls == [(step, ramp) for step, ramp, inflate in landmarks.TRIES if not inflate]
 

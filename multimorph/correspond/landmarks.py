@@ -465,11 +465,11 @@ def warp_to_landmarks(S, F, idx, targets, name="map") -> np.ndarray:
             "triangles finer than the float spacing; the sphere map is too degenerate around them"
         )
     travel = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", X0[idx], T), -1.0, 1.0)))
-    far = int(np.argmax(travel))
+    stuck = int(np.argmax(np.linalg.norm(X[idx] - T, axis=1)))  # of the last try
     raise MultimorphError(
-        f"{name}: the landmark warp stalls {left:.3g} from its targets without folding the map (landmark {far} "
-        f"has to move {travel[far]:.0f}° on the sphere, the farthest); check that the landmarks are listed in the "
-        "same order for every mesh, or give fewer"
+        f"{name}: the landmark warp stalls {left:.3g} from its targets without folding the map (landmark {stuck}, "
+        f"which has to move {travel[stuck]:.0f}° on the sphere; the farthest has to move {travel.max():.0f}°); check "
+        "that the landmarks are listed in the same order for every mesh, or give fewer"
     )
 
 
