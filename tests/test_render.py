@@ -166,7 +166,9 @@ def test_multisampling_smooths_edges_only(lion):
 
 def test_bad_arguments_are_refused(lion, renderer):
     V, F = lion
-    for text, message in [("1280", "WIDTHxHEIGHT"), ("0x10", "1 to"), ("99999x10", "1 to 8192"), ("12x", "WIDTHxHEIGHT")]:
+    for text, message in [("1280", "WIDTHxHEIGHT"), ("0x10", "1 to"), ("99999x10", "1 to 8192"),
+                          ("100000x100000", "size 100000x100000: width and height must be 1 to 8192"),
+                          ("12x", "WIDTHxHEIGHT"), ("1" * 13 + "x10", "WIDTHxHEIGHT")]:
         with pytest.raises(MultimorphError, match=message):
             parse_size(text)
     assert parse_size("640x480") == (640, 480)

@@ -57,7 +57,8 @@ _NAMED = {
 def parse_size(text) -> tuple[int, int]:
     """'WxH' (or a (W, H) pair) -> (W, H) in pixels, each 1..MAX_SIZE."""
     if isinstance(text, str):
-        m = re.fullmatch(r"\s*(\d{1,5})\s*[xX×,]\s*(\d{1,5})\s*", text)
+        # up to 12 digits each, so that a size too large is told so (the range check below)
+        m = re.fullmatch(r"\s*(\d{1,12})\s*[xX×,]\s*(\d{1,12})\s*", text)
         if not m:
             raise MultimorphError(f"size '{text[:40]}': give it as WIDTHxHEIGHT in pixels, e.g. 1280x720")
         w, h = int(m[1]), int(m[2])
