@@ -157,6 +157,9 @@ def _cmd_blend(args):
     else:
         weights = ", ".join(f"{n} {100 * w:.1f} %" for n, w in zip(morphset.names, result.info["weights"]))
         print(f"{args.output}: {args.method} blend of {weights}")
+        if result.info.get("snapped"):
+            print(f"(the point {','.join(f'{x:g}' for x in result.info['input'])} lies outside the {result.info['space']}: its "
+                  f"nearest point {','.join(f'{x:.3g}' for x in result.info['point'])} was used)")
     return 0
 
 

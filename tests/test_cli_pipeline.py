@@ -47,6 +47,15 @@ def test_blend_point_in_the_ngon_of_a_morph_set_folder(tmp_path, capsys):
     np.testing.assert_allclose(V, P.mean(axis=0), atol=1e-9)
 
 
+def test_a_point_outside_the_ngon_is_said_to_be_moved(tmp_path, capsys):
+    out = tmp_path / "face.obj"
+    code, stdout, _ = _run(capsys, "blend", *FACE, "--point", "2,0", "-o", out)
+    # the triangle's nearest point to (2, 0) is its corner 2, (0.866, -0.5)
+    assert code == 0 and stdout.splitlines()[1] == "(the point 2,0 lies outside the 3-gon: its nearest point 0.866,-0.5 was used)"
+    code, stdout, _ = _run(capsys, "blend", *FACE, "--point", "0.1,0", "-o", out)
+    assert code == 0 and len(stdout.splitlines()) == 1
+
+
 def test_render_export_and_animate_write_their_files(tmp_path, capsys):
     keys = tmp_path / "keys.json"
     keys.write_text(json.dumps({"objects": 3, "interpolation": "linear",
