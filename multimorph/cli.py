@@ -22,9 +22,10 @@ def _cmd_info(args):
 
 
 def _cmd_repair(args):
-    from .mesh.io import read, write
+    from .mesh.io import check_output, read, write
     from .mesh.repair import repair
 
+    check_output(args.output)
     V, F = read(args.mesh)
     V, F, changes = repair(V, F)
     write(args.output, V, F)
@@ -42,11 +43,12 @@ def _cmd_samples(args):
 
 
 def _cmd_embed(args):
-    from .mesh.io import read, write
+    from .mesh.io import check_output, read, write
     from .sphere.embed import embed
 
     from tqdm import tqdm
 
+    check_output(args.output)  # before the embedding, which can take a while
     V, F = read(args.mesh)
     with tqdm(total=100, desc="embed", unit="%", leave=False, disable=None, file=sys.stderr,
               bar_format="{desc} {bar} {percentage:3.0f}%") as bar:
@@ -133,7 +135,9 @@ def _print_set_report(report, morphset):
 
 def _cmd_correspond(args):
     from .correspond.morphset import save_morphset
+    from .mesh.io import check_output
 
+    check_output(args.output, "folder")
     morphset, report = _compatible_set(args, correspond=args.command)
     if report is None:
         raise MultimorphError(f"{args.inputs[0]}: the inputs already share their faces; there is nothing to {args.command}")
@@ -145,8 +149,9 @@ def _cmd_correspond(args):
 
 def _cmd_blend(args):
     from .blend import blend_command
-    from .mesh.io import write
+    from .mesh.io import check_output, write
 
+    check_output(args.output)  # before the inputs are made compatible, which can take a while
     morphset, _ = _compatible_set(args)
     result = blend_command(morphset, weights=args.weights, point=args.point, coords=args.coords,
                            method=args.method, use_base_weight=args.use_base_weight, crease=args.crease)
@@ -174,8 +179,11 @@ def _cmd_render(args):
 
 def _cmd_animate(args):
     from .animate import load_keyframes
+    from .mesh.io import check_output
     from .render import render_animation
+    from .render.video import output_kind
 
+    check_output(args.output, "folder" if output_kind(args.output) == "frames" else "file")
     morphset, _ = _compatible_set(args)
     keys = load_keyframes(args.keys, objects=len(morphset.names))
     info = render_animation(args.output, morphset, keys, fps=args.fps, size=args.size, method=args.method,
@@ -189,7 +197,9 @@ def _cmd_animate(args):
 def _cmd_export(args):
     from .animate import load_keyframes
     from .export import export_gltf
+    from .mesh.io import check_output
 
+    check_output(args.output, "file")
     morphset, _ = _compatible_set(args)
     keys = load_keyframes(args.keys, objects=len(morphset.names)) if args.keys else None
     info = export_gltf(args.output, morphset, keys, method=args.method, use_base_weight=args.use_base_weight,

@@ -112,6 +112,37 @@ def test_bad_grid_options_are_refused_before_the_embedding(tmp_path, capsys, mon
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("argv, needle", [
+    (["embed", "SPOT", "-o", "missing/x.par"], "missing/x.par: the folder missing does not exist"),
+    (["embed", "SPOT", "-o", "x.xyz"], "unknown mesh file extension '.xyz'"),
+    (["embed", "SPOT", "-o", "."], ".: is a folder; give a file name"),
+    (["remesh", "SPOT", "BUNNY", "-o", "taken"], "taken: a file is in the way; give a folder"),
+    (["blend", "SPOT", "BUNNY", "--weights", "1,0", "-o", "missing/x.obj"], "the folder missing does not exist"),
+    (["animate", "SPOT", "BUNNY", "--keys", "k.xml", "-o", "missing/a.mp4"], "the folder missing does not exist"),
+    (["animate", "SPOT", "BUNNY", "--keys", "k.xml", "-o", "taken"], "taken: a file is in the way"),
+    (["export", "SPOT", "BUNNY", "-o", "missing/a.glb"], "the folder missing does not exist"),
+])
+def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, capsys, monkeypatch, argv, needle):
+    """Not after embedding every shape (igea: 8.7 s to be told its output folder is missing)."""
+    import importlib
+
+    import multimorph.correspond.compatible as compatible
+
+    sphere_embed = importlib.import_module("multimorph.sphere.embed")  # the package's `embed` is the function
+
+    def work(*args, **kwargs):
+        raise AssertionError("the work started before the output was checked")
+
+    monkeypatch.setattr(compatible, "embed_for_alignment", work)
+    monkeypatch.setattr(sphere_embed, "embed", work)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "taken").write_text("a file")
+    paths = {"SPOT": MESHES / "genus0" / "spot.obj", "BUNNY": MESHES / "genus0" / "bunny.obj"}
+    code, _, err = _run(capsys, *(paths.get(a, a) for a in argv))
+    assert code == 2 and err.count("\n") == 1 and needle in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]
+
+
 def test_inputs_that_share_faces_are_used_as_they_are():
     from multimorph.correspond.compatible import load_inputs
 

@@ -97,14 +97,32 @@ def _umask() -> int:
     return mask
 
 
+def check_output(path, kind: str = "mesh") -> Path:
+    """Raise unless an output can be written at `path` later, so that a command refuses it before
+    its work rather than after: kind "mesh" (a mesh file: its folder exists and its extension
+    names a format), "file" (its folder exists) or "folder" (no file in its place; it is made
+    when written). Returns the folder a file goes into (the path itself for "folder")."""
+    path = Path(path)
+    if kind == "folder":
+        if path.exists() and not path.is_dir():
+            raise MeshFormatError(f"{path}: a file is in the way; give a folder for the outputs")
+        return path
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise MeshFormatError(f"{path}: the folder {directory} does not exist")
+    if path.is_dir():
+        raise MeshFormatError(f"{path}: is a folder; give a file name")
+    if kind == "mesh":
+        _format_for(path)
+    return directory
+
+
 @contextlib.contextmanager
 def atomic_open(path):
     """Open `path` for binary writing through a temporary file in the same folder, renamed on success,
     so that no half-written file is ever left behind."""
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise MeshFormatError(f"{path}: the folder {directory} does not exist")
+    directory = check_output(path, "file")
     try:
         mode = stat.S_IMODE(os.stat(path).st_mode)  # replacing a file keeps its permissions
     except OSError:

@@ -93,9 +93,9 @@ class VideoWriter:
                 f"{self.path}: {self.kind[1:].upper()} video (yuv420p) needs an even width and height, "
                 f"got {w}x{h}; use e.g. {w + w % 2}x{h + h % 2}"
             )
-        folder = self.path.parent if str(self.path.parent) else Path(".")
-        if not folder.is_dir():
-            raise MultimorphError(f"{self.path}: the folder {folder} does not exist")
+        from ..mesh.io import check_output
+
+        folder = check_output(self.path, "file")
         import imageio_ffmpeg
 
         codec, params = _CODECS[self.kind]
