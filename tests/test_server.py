@@ -731,3 +731,7 @@ def test_serve_command(tmp_path):
     assert bad.stderr.startswith(f"multimorph: error: {COW}: ") and bad.stderr.count("\n") == 1
     # all or nothing: spot from the first run only
     assert [s["name"] for s in json.loads((tmp_path / "d" / "session.json").read_text())["shapes"]] == ["spot"]
+    # a port out of range was an OverflowError's traceback from bind()
+    for port in ("99999", "-1"):
+        bad = subprocess.run(cmd[:4] + ["--port", port] + cmd[6:], capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and bad.stderr == f"multimorph: error: port {port}: give 0 to 65535 (0 picks a free one)\n"

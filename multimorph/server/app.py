@@ -150,6 +150,8 @@ class MultimorphServer(ThreadingHTTPServer):
     request_queue_size = 64
 
     def __init__(self, data_dir, host="127.0.0.1", port=0, max_upload=DEFAULT_MAX_UPLOAD, static_dir=None):
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise MultimorphError(f"port {port}: give 0 to 65535 (0 picks a free one)")
         if ":" in host:
             self.address_family = socket.AF_INET6
         self.session = Session(data_dir)
