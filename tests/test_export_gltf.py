@@ -281,3 +281,11 @@ def test_bad_requests_are_refused(lions, tmp_path):
         export_gltf(tmp_path / "a.glb", lions, Keyframes([0], [[1, 0, 0, 0]]))
     with pytest.raises(MultimorphError, match="does not exist"):
         export_gltf(tmp_path / "missing" / "a.glb", lions, keys)
+    # a crease angle out of range and a frame rate that is no number were taken (the crease by the
+    # normals' set-up, which did not check it; the rate where nothing is baked)
+    with pytest.raises(MultimorphError, match="crease angle 200°: give an angle from 0 to 180"):
+        export_gltf(tmp_path / "a.glb", lions, keys, crease=200)
+    for fps in (float("nan"), 0.0, 1e6):
+        with pytest.raises(MultimorphError, match="the frame rate must be above 0 and at most 1000"):
+            export_gltf(tmp_path / "a.glb", lions, keys, fps=fps)
+    assert list(tmp_path.iterdir()) == []

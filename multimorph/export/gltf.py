@@ -151,6 +151,8 @@ def export_gltf(
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".gltf"):
         raise MultimorphError(f"{path}: glTF files end in .glb or .gltf")
+    if not (np.isfinite(fps) and 0 < fps <= 1000):  # as a video's; unused where nothing is baked, but told
+        raise MultimorphError(f"{path}: the frame rate must be above 0 and at most 1000, got {fps}")
     P, F, names = morphset.P, morphset.F, list(morphset.names)
     N = len(P)
     B = P[0]

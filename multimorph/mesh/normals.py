@@ -32,6 +32,17 @@ WEIGHTINGS = ("angle", "area", "uniform")
 _PAIRS_PER_CHUNK = 1 << 22
 
 
+def check_crease(crease) -> float:
+    """The crease angle in degrees as a float; MultimorphError unless a number from 0 to 180."""
+    try:
+        crease = float(crease)
+    except (TypeError, ValueError):
+        raise MultimorphError(f"crease angle {crease!r}: not a number of degrees") from None
+    if not 0.0 <= crease <= 180.0:
+        raise MultimorphError(f"crease angle {crease:g}°: give an angle from 0 to 180 degrees")
+    return crease
+
+
 def corner_normals(V, F, crease=30.0, weighting="angle") -> np.ndarray:
     """Unit normals (m, 3, 3) at the corners of faces F (m, 3) of V (n, 3): normal [f, k] belongs
     to corner k of face f. Each is the `weighting`-weighted ("angle", "area" or "uniform") mean of
@@ -40,12 +51,7 @@ def corner_normals(V, F, crease=30.0, weighting="angle") -> np.ndarray:
     gets a zero vector."""
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
-    try:
-        crease = float(crease)
-    except (TypeError, ValueError):
-        raise MultimorphError(f"crease angle {crease!r}: not a number of degrees") from None
-    if not 0.0 <= crease <= 180.0:
-        raise MultimorphError(f"crease angle {crease:g}°: give an angle from 0 to 180 degrees")
+    crease = check_crease(crease)
     if weighting not in WEIGHTINGS:
         raise MultimorphError(f"normal weighting '{weighting}': unknown; use one of {', '.join(WEIGHTINGS)}")
     m = len(F)
@@ -160,7 +166,7 @@ class CreaseNormals:
     def __init__(self, F: np.ndarray, crease: float = 30.0):
         F = np.ascontiguousarray(F, dtype=np.int64)
         m = len(F)
-        self.F, self.m, self.crease = F, m, float(crease)
+        self.F, self.m, self.crease = F, m, check_crease(crease)
         self._cos = np.cos(np.radians(self.crease)) - 1e-12  # the slack corner_normals uses
         self._cos_half = np.cos(np.radians(self.crease) / 2) + 1e-9  # rounding never lets a pair through
         self._vert = vert = F.reshape(-1)
