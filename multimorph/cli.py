@@ -102,19 +102,17 @@ def _compatible_set(args, correspond=None):
 
     bars = _StageBars()
     try:
+        # remesh takes no merge options and merge no remesh options (`_add_set_options`)
+        given = {k: getattr(args, k) for k in (*REMESH_OPTIONS, *MERGE_OPTIONS) if hasattr(args, k)}
         return load_inputs(
             args.inputs,
             landmarks_file=args.landmarks,
             repair=args.repair,
             correspond=correspond or args.correspond,
-            grid=args.grid,
-            max_error=args.max_error,
-            max_vertices=args.max_vertices,
-            features=args.features,
             align=args.align,
-            strategy=args.strategy,
             embed_method=args.embed_method,
             progress=bars,
+            **given,
         )
     finally:
         bars.close()
@@ -218,8 +216,14 @@ def _cmd_serve(args):
     return 0
 
 
-def _add_set_options(p, correspond=True):
-    """INPUT... and the options that make raw meshes compatible."""
+REMESH_OPTIONS = ("grid", "max_error", "max_vertices", "features")
+MERGE_OPTIONS = ("strategy",)
+
+
+def _add_set_options(p, correspond=None):
+    """INPUT... and the options that make raw meshes compatible: correspond "remesh" or "merge"
+    (the command of that name) adds that way's options alone, so that the other's are refused
+    rather than ignored; None adds --correspond and both ways' options."""
     from .correspond.align import DEFAULT_MODE, MODES
     from .correspond.features import FEATURE_ANGLE
     from .correspond.grids import DEFAULT_GRID
@@ -227,25 +231,27 @@ def _add_set_options(p, correspond=True):
 
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="a morph set folder, meshes that share their faces, or closed genus-0 meshes")
-    if correspond:
+    if correspond is None:
         p.add_argument("--correspond", choices=["remesh", "merge"], default="remesh",
                        help="how raw meshes are made compatible (default remesh)")
-    p.add_argument("--grid", default=DEFAULT_GRID,
-                   help="common sphere grid: ico:L, adaptive:K (K vertices refined where the shapes need them), uv:MxP, "
-                        f"template:K (0-based input K) or a sphere mesh file (default {DEFAULT_GRID})")
-    p.add_argument("--max-error", type=float, default=None, metavar="E",
-                   help="refine the grid until every shape is within E of the bounding-box diagonal")
-    p.add_argument("--max-vertices", type=int, default=None, metavar="N",
-                   help="stop refining at N vertices (with --max-error: default 100000; an adaptive:K grid "
-                        "stops at the smaller of K and N)")
-    p.add_argument("--features", type=float, default=FEATURE_ANGLE, metavar="DEG",
-                   help=f"move grid vertices onto the creases whose faces' normals differ by more than DEG degrees, "
-                        f"so that sharp edges stay sharp (default {FEATURE_ANGLE:g}; 0: off)")
+    if correspond != "merge":
+        p.add_argument("--grid", default=DEFAULT_GRID,
+                       help="common sphere grid: ico:L, adaptive:K (K vertices refined where the shapes need them), "
+                            f"uv:MxP, template:K (0-based input K) or a sphere mesh file (default {DEFAULT_GRID})")
+        p.add_argument("--max-error", type=float, default=None, metavar="E",
+                       help="refine the grid until every shape is within E of the bounding-box diagonal")
+        p.add_argument("--max-vertices", type=int, default=None, metavar="N",
+                       help="stop refining at N vertices (with --max-error: default 100000; an adaptive:K grid "
+                            "stops at the smaller of K and N)")
+        p.add_argument("--features", type=float, default=FEATURE_ANGLE, metavar="DEG",
+                       help=f"move grid vertices onto the creases whose faces' normals differ by more than DEG "
+                            f"degrees, so that sharp edges stay sharp (default {FEATURE_ANGLE:g}; 0: off)")
     p.add_argument("--align", choices=list(MODES), default=DEFAULT_MODE,
                    help=f"map alignment (default {DEFAULT_MODE}; warp: for poses of one body, also warps the area maps "
                         "so that the shapes' conformal factors agree, a few seconds more per shape)")
     p.add_argument("--landmarks", default=None, metavar="FILE", help="JSON file of corresponding vertex indices per mesh")
-    p.add_argument("--strategy", choices=["pairs", "incremental"], default=None, help="merge strategy (default pairs)")
+    if correspond != "remesh":
+        p.add_argument("--strategy", choices=["pairs", "incremental"], default=None, help="merge strategy (default pairs)")
     p.add_argument("--embed-method", choices=list(METHODS), default=DEFAULT_METHOD,
                    help=f"spherical parameterization (default {DEFAULT_METHOD})")
     p.add_argument("--repair", action="store_true", help="apply the safe repairs to raw meshes first")
@@ -307,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, what in (("remesh", "resample the shapes on one common sphere grid"),
                        ("merge", "overlay the shapes' sphere maps into one exact supermesh")):
         p = sub.add_parser(name, help=f"make meshes compatible: {what}")
-        _add_set_options(p, correspond=False)
+        _add_set_options(p, correspond=name)
         p.add_argument("-o", "--output", required=True, metavar="OUTDIR")
         p.add_argument("--format", default="obj", help="mesh format of the outputs (default obj)")
         p.set_defaults(run=_cmd_correspond)

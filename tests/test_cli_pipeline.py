@@ -143,6 +143,16 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]
 
 
+@pytest.mark.parametrize("command, option", [("merge", ["--grid", "ico:3"]), ("merge", ["--max-error", "0.01"]),
+                                             ("merge", ["--features", "30"]), ("remesh", ["--strategy", "pairs"])])
+def test_the_other_ways_options_are_refused(capsys, command, option):
+    """merge took the remesh options and remesh --strategy, and ignored them."""
+    spot, bunny = MESHES / "genus0" / "spot.obj", MESHES / "genus0" / "bunny.obj"
+    with pytest.raises(SystemExit) as info:
+        main([command, str(spot), str(bunny), "-o", "out", *option])
+    assert info.value.code == 2 and f"unrecognized arguments: {' '.join(option)}" in capsys.readouterr().err
+
+
 def test_inputs_that_share_faces_are_used_as_they_are():
     from multimorph.correspond.compatible import load_inputs
 
