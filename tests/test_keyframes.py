@@ -172,6 +172,13 @@ def test_frame_times_include_both_ends():
     assert np.allclose(np.diff(t), 1 / 30)
     with pytest.raises(MultimorphError, match="frame rate"):
         k.frame_times(0)
+    # a mistaken time ran animate for days (1e6 s), or overflowed (1e308 s: OverflowError)
+    from multimorph.animate.keyframes import MAX_FRAMES
+
+    assert len(Keyframes([0, (MAX_FRAMES - 1) / 30], [[1, 0], [0, 1]]).frame_times(30)) == MAX_FRAMES
+    for end, frames in [(MAX_FRAMES / 30, "100001"), (1e6, "30000001"), (1e308, "inf")]:
+        with pytest.raises(MultimorphError, match=f"would be {frames} frames, more than the {MAX_FRAMES} allowed"):
+            Keyframes([0, end], [[1, 0], [0, 1]]).frame_times(30)
 
 
 def test_interpolate_function_matches_the_class():

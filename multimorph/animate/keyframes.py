@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import MultimorphError
 
 INTERPOLATIONS = ("linear", "step", "smooth")
+MAX_FRAMES = 100_000  # frames of a video or a baked export: 55 minutes at 30 fps
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,6 +160,10 @@ class Keyframes:
         self.check_playable()
         if not (np.isfinite(fps) and fps > 0):
             raise MultimorphError(f"keyframes: the frame rate must be a positive number, got {fps}")
+        frames = self.duration * fps + 1  # may be inf for keys 1e308 s apart
+        if not frames <= MAX_FRAMES + 0.5:
+            raise MultimorphError(f"keyframes: {self.duration:g} s at {fps:g} fps would be {frames:.0f} frames, more than "
+                                  f"the {MAX_FRAMES} allowed; shorten the animation or lower the frame rate")
         count = int(round(self.duration * fps)) + 1
         return self.start + np.arange(count) / float(fps)
 
