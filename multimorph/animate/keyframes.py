@@ -35,6 +35,14 @@ from ..errors import MultimorphError
 
 INTERPOLATIONS = ("linear", "step", "smooth")
 MAX_FRAMES = 100_000  # frames of a video or a baked export: 55 minutes at 30 fps
+MAX_FPS = 1000.0  # frame rate of a video or a baked export
+
+
+def check_frame_rate(fps, source) -> float:
+    """fps as a float; MultimorphError naming `source` unless it is above 0 and at most MAX_FPS."""
+    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise MultimorphError(f"{source}: the frame rate must be above 0 and at most {MAX_FPS:g}, got {fps}")
+    return float(fps)
 
 
 @dataclass(frozen=True, eq=False)

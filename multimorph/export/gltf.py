@@ -142,6 +142,7 @@ def export_gltf(
     glTF cannot express exactly are baked at fps frames per second (see the module docstring).
     blend: a function weights (N,) -> V (n, 3) for baking, by default multimorph.blend's.
     progress: None, True (tqdm) or callable(done, total) over baked frames. Returns a summary."""
+    from ..animate.keyframes import check_frame_rate
     from ..animate.play import blender, check_keys
     from ..mesh.io import atomic_open
     from ..mesh.normals import CreaseNormals
@@ -151,8 +152,7 @@ def export_gltf(
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".gltf"):
         raise MultimorphError(f"{path}: glTF files end in .glb or .gltf")
-    if not (np.isfinite(fps) and 0 < fps <= 1000):  # as a video's; unused where nothing is baked, but told
-        raise MultimorphError(f"{path}: the frame rate must be above 0 and at most 1000, got {fps}")
+    check_frame_rate(fps, path)  # unused where nothing is baked, but told
     P, F, names = morphset.P, morphset.F, list(morphset.names)
     N = len(P)
     B = P[0]

@@ -72,12 +72,12 @@ class VideoWriter:
     writer closes without an error (written under a temporary name, then renamed)."""
 
     def __init__(self, path, size, fps: float = 30.0):
+        from ..animate.keyframes import check_frame_rate
+
         self.path = Path(path)
         self.kind = output_kind(self.path)
         self.size = parse_size(size)
-        if not (np.isfinite(fps) and 0 < fps <= 1000):
-            raise MultimorphError(f"{self.path}: the frame rate must be above 0 and at most 1000, got {fps}")
-        self.fps = float(fps)
+        self.fps = check_frame_rate(fps, self.path)
         self.count = 0
         self._gen = None
         self._tmp = None
