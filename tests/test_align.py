@@ -556,3 +556,52 @@ def test_field_warp_undoes_a_smooth_twist_of_a_map_and_never_folds(spot):
     after = np.mean((reference(warped) - f) ** 2)
     assert after < 0.75 * before
     assert np.median(angles(warped, S)) < 0.75 * np.median(angles(twisted, S))
+
+
+def assert_ready_for_remesh(S, F):
+    """What `remesh(..., check_maps=False)` takes on trust: every face positive by the plain
+    determinant, also once normalized again, and at least MIN_DET by the well-conditioned one
+    (else remesh's check would re-embed it)."""
+    assert align.is_fold_free(S, F)
+    assert (align.orientation_pair(S, F)[0] >= align.MIN_DET).all()
+
+
+def test_mode_none_conditions_maps_below_the_float_spacing():
+    """Mode none moves no map, but leaves it as every other mode does: a cap of triangles below the
+    float spacing (determinants below MIN_DET) re-embedded, so that remeshing can
+    take the maps without checking them again, with the same result as after its own check."""
+    X, F = squeezed_icosphere()
+    assert (align.orientation_pair(X, F)[0] < align.MIN_DET).any()
+    V = icosphere(4)[0]
+    out = align.align_for_remesh([(V, F), (V, F)], [X, X], mode="none")
+    for S in out:
+        assert_ready_for_remesh(S, F)
+    far = np.linalg.norm(X - [0.0, 0.0, 1.0], axis=1) > 0.6
+    assert np.abs(out[0][far] - X[far]).max() < 1e-15  # away from the cap the map stays
+    checked, report = remesh([(V, F), (V, F)], [X, X], grid="ico:3", features=None)
+    trusted, report_trusted = remesh([(V, F), (V, F)], out, grid="ico:3", features=None, check_maps=False)
+    assert np.array_equal(checked.P, trusted.P)
+    assert report["shapes"][0]["hausdorff"] == report_trusted["shapes"][0]["hausdorff"]
+
+
+@pytest.mark.parametrize("mode", ["none", "rigid", "auto", "warp"])
+def test_every_mode_leaves_the_maps_as_remesh_takes_them_unchecked(mode):
+    """The maps of every alignment mode, with and without landmarks, need nothing of remesh's
+    check: remeshed unchecked (as make_compatible does), they give the checked result."""
+    lions, (embedded, starts, aligned) = lion_consistent_maps(3)
+    meshes, maps = list(lions[:2]), [S for S, _ in embedded]
+    from multimorph.correspond.landmarks import farthest_points
+
+    V1, F1 = read(LIONS / "lion-03.obj")
+    perm = moved(V1, F1, 4)[2]  # as lion_pair shuffles the pose
+    first = farthest_points(meshes[0][0], 4)
+    marks = [first, perm[first]]
+    for landmarks in (None, marks):
+        out = align.align_for_remesh(meshes, maps, mode=mode, landmarks=landmarks, conformal=starts,
+                                     conformal_aligned=aligned)
+        for S, (_, F) in zip(out, meshes):
+            assert_ready_for_remesh(S, F)
+        checked, _ = remesh(meshes, out, grid="ico:3", samples=0)
+        trusted, _ = remesh(meshes, out, grid="ico:3", samples=0, check_maps=False)
+        # up to the last bits: the check normalizes the warped maps once more
+        assert np.abs(checked.P - trusted.P).max() <= 1e-12 * np.abs(checked.P).max()

@@ -1211,7 +1211,8 @@ def _warped(meshes, maps, fields, names):
     def one(j):
         (V, F), S = meshes[j + 1], maps[j + 1]
         try:
-            return area_map(V, F, S0=field_warp(S, F, fields[j + 1], ref), name=names[j + 1])
+            return repair_map(area_map(V, F, S0=field_warp(S, F, fields[j + 1], ref), name=names[j + 1]), F,
+                              names[j + 1])
         except MultimorphError:
             return S
 
@@ -1279,7 +1280,9 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
     """The one call before `remesh(meshes, maps, ...)`: rigid alignment of the shapes (with scale,
     which only steers the maps), then `align_maps`, then, given landmarks (N index arrays of equal
     length), the landmark warp. meshes: N pairs (V_i, F_i); maps: N fold-free sphere maps S_i.
-    Returns N fold-free maps S_i (n_i, 3); the shapes themselves are not moved. With
+    Returns N maps S_i (n_i, 3), fold-free by both determinants also once normalized again
+    (`is_fold_free`), their clusters below the float spacing re-embedded (`condition_map`), which
+    `remesh(..., check_maps=False)` takes as they are; the shapes themselves are not moved. With
     return_motions also N rigid motions (R, t) that move each shape into the first's frame
     consistently with the maps (`rigid_motion`; identities for mode "none"), which a blend of the
     shapes needs: corresponding points must be near each other in space, not only on the sphere.
@@ -1302,9 +1305,10 @@ def align_for_remesh(meshes, maps, mode: str = DEFAULT_MODE, landmarks=None, nam
 def _align_for_remesh(meshes, maps, mode, landmarks, names, conformal=None, conformal_aligned=False):
     if mode not in MODES:
         raise MultimorphError(f"align: unknown mode '{mode}'; use one of {', '.join(MODES)}")
-    if mode == "none" and landmarks is None:
-        return [stable_normalize(S) for S in maps]
     names = [f"shape{i}" for i in range(len(maps))] if names is None else list(names)
+    if mode == "none" and landmarks is None:
+        # as every other path leaves them: fold-free by both determinants (`remesh` relies on it)
+        return [repair_map(S, F, n) for S, (_, F), n in zip(maps, meshes, names)]
     given = maps
     conditioned = lambda k: condition_map(stable_normalize(given[k]), meshes[k][1])  # noqa: E731
     if mode in ("auto", "warp") and len(meshes) > 1:

@@ -138,8 +138,9 @@ def make_compatible(
     if correspond == "remesh":
         from .remesh import remesh
 
+        # the aligned maps are checked already (align_for_remesh)
         morphset, report = remesh(meshes, maps, grid=grid, max_error=max_error, max_vertices=max_vertices, names=names,
-                                  progress=progress, features=features)
+                                  progress=progress, features=features, check_maps=False)
     else:
         from .merge import DEFAULT_STRATEGY, merge
 

@@ -78,7 +78,8 @@ def require_similar_units(meshes, names=None):
                 f"those of {names[big]}; the shapes of one set must be in similar units: scale it")
 
 
-def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = None, also=None):
+def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = None, also=None,
+                 check_maps: bool = True):
     """Shared input check of the correspondence stages: meshes [(V, F)], one sphere map S (n, 3)
     per mesh, optional names. Returns names [str] and [(V, F, S)] with V, F validated and S
     normalized and checked to triangulate the sphere. `stage` ("merge", "remesh") leads the count
@@ -86,6 +87,9 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
     of all shapes together the maps are checked in worker processes (`parallel.parallel_map`; 8
     maps of 100k faces take 0.23 s in one process). also: a function also(V, F, S) of each
     checked shape, run in the same job; with it, its N results are returned third.
+    check_maps False: the maps are `align.align_for_remesh`'s, which are conditioned and fold-free
+    by both determinants already, so only their shapes and values are checked (8 maps of 100k
+    faces: 0.4 s of CPU less).
 
     The maps are normalized stably, and in a map without folds the clusters of triangles below
     the float spacing are re-embedded (`align.condition_map`, as in every aligned map): a valid
@@ -118,6 +122,8 @@ def check_shapes(stage, meshes, maps, names, parallel_vertices: int | None = Non
 
     def prepared(i):
         _, F, S = out[i]
+        if not check_maps:
+            return S, None if also is None else also(out[i][0], F, S)
         S = stable_normalize(S)
         # the determinants once: a map from `align_for_remesh` needs no conditioning, and the
         # sphere check reuses the plain ones

@@ -137,15 +137,16 @@ def _bisect(S, F, E, FE, local, split):
     return S, np.concatenate(parts), touched
 
 
-def _check_inputs(meshes, maps, names, features=None):
+def _check_inputs(meshes, maps, names, features=None, check_maps=True):
     """check_shapes, and with a crease angle the shapes' `crease_arcs` (None each otherwise)."""
     if len(meshes) == 0:
         raise MultimorphError("remesh: no shapes given")
     if not features:
-        names, shapes = check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS)
+        names, shapes = check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS,
+                                     check_maps=check_maps)
         return names, shapes, [None] * len(shapes)
     return check_shapes("remesh", meshes, maps, names, parallel_vertices=PARALLEL_MIN_POINTS,
-                        also=lambda V, F, S: crease_arcs(V, F, S, features))
+                        also=lambda V, F, S: crease_arcs(V, F, S, features), check_maps=check_maps)
 
 
 def _face_max(index, values, size):
@@ -291,6 +292,7 @@ def remesh(
     progress=None,
     samples: int = DEFAULT_SAMPLES,
     features: float | None = FEATURE_ANGLE,
+    check_maps: bool = True,
 ):
     """Remesh N shapes onto one common sphere grid.
 
@@ -307,6 +309,8 @@ def remesh(
     samples per surface for the distances (see `multimorph.mesh.distance.hausdorff`). features:
     the crease angle in degrees (`features.snap_to_features`; None or 0: none) of the creases the
     grid's vertices are moved onto (a refined grid's as they are added; never a template's).
+    check_maps False: the maps come from `align.align_for_remesh` and are not checked again
+    (`grids.check_shapes`).
 
     Returns (MorphSet(names, F (m, 3), P (N, k, 3)), report dict). The report (JSON-ready) has
     grid, grid_vertices, grid_faces, template (K or None), max_error, max_vertices,
@@ -320,7 +324,7 @@ def remesh(
     check_angle(features)
     # the creases are found in the maps' check jobs; a template grid is never moved
     snapping = bool(features) and not is_template(grid)
-    names, shapes, creases = _check_inputs(meshes, maps, names, features if snapping else None)
+    names, shapes, creases = _check_inputs(meshes, maps, names, features if snapping else None, check_maps)
     # shapes far out of the float range's middle are worked on scaled by a power of two (exact,
     # and the maps do not depend on scale); positions and diagonals go back in their own units
     scale = safe_exponent(*(V for V, _, _ in shapes))
