@@ -251,11 +251,12 @@ def bench_time(quick=False, runs=TIME_RUNS):
         t = time.perf_counter()
         aligned = align_for_remesh(meshes, maps, conformal=conformal, conformal_aligned=conformal_aligned)
         t_align.append(time.perf_counter() - t)
+        # as make_compatible remeshes the aligned maps: not checked again
         t = time.perf_counter()
-        remesh(meshes, aligned, grid="ico:6")
+        remesh(meshes, aligned, grid="ico:6", check_maps=False)
         t_remesh.append(time.perf_counter() - t)
         t = time.perf_counter()
-        remesh(meshes, aligned, grid=DEFAULT_GRID)
+        remesh(meshes, aligned, grid=DEFAULT_GRID, check_maps=False)
         t_default.append(time.perf_counter() - t)
         t = time.perf_counter()
         for (V, F), S in zip(meshes, aligned):
