@@ -25,6 +25,15 @@ map (the default method, or the fallback embed used).
 
 --landmarks N measures the second alignment with N landmarks instead of 8 (the goal's count); a
 pose whose landmark warp fails is reported as such, its columns left blank.
+
+--floor adds a table of what a smooth warp can do at best with these maps: where each vertex v of
+pose 0 lands on pose k through the maps (M_0[v] located in pose k's map), against its true image,
+mean over pose 0's surface by vertex area, for the maps without and with landmarks, and for pose
+0's map moved by the smooth field that fits its disagreement with pose k's map best (least
+squares over all vertices, under the true correspondence): Gaussian bumps on the 12 vertices of
+an icosahedron and a constant, 39 parameters, more than the 16 that 8 landmarks fix (two per
+landmark on the sphere), and 42 bumps (129). No warp pinned at 8 landmarks and smooth between
+them knows more than the first of these fits.
 """
 
 from __future__ import annotations
@@ -38,11 +47,14 @@ from scipy.spatial.transform import Rotation
 
 from multimorph.correspond.align import DEFAULT_MODE, MODES, align_for_remesh, condition_map, fit_mobius, kabsch, transform_map
 from multimorph.correspond.compatible import embed_for_alignment
+from multimorph.correspond.grids import icosphere, normalize
 from multimorph.correspond.landmarks import farthest_points
+from multimorph.correspond.locate import locate
 from multimorph.correspond.remesh import remesh
 from multimorph.errors import MultimorphError
 from multimorph.mesh.distance import point_mesh_distance, sample_surface
 from multimorph.mesh.io import read
+from multimorph.mesh.laplacian import vertex_areas
 from multimorph.sphere.embed import DEFAULT_METHOD
 
 FOLDER = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "blendsets" / "sumner-lion-poses"
@@ -111,6 +123,29 @@ def oracle(S0, F0, Sk, Fk, perm):
         return [A, transform_map(B, Fk, R=R)]
 
 
+def landing_errors(M0, Mk, Fk, Vk, perm, w, diag) -> float:
+    """Mean over pose 0's vertices, by their areas w (n_0,), of the distance relative to diag
+    between where vertex v lands on pose k (Vk (n_k, 3), Fk) through the maps (M0[v] located in
+    pose k's map Mk) and its true image Vk[perm[v]]."""
+    face, bary = locate(Mk, Fk, M0)
+    landed = np.einsum("kj,kjc->kc", bary, Vk[Fk[face]])
+    return float(np.sum(w * np.linalg.norm(landed - Vk[perm], axis=1)) / (w.sum() * diag))
+
+
+def smooth_fit(M0, Mk, perm, w, level) -> np.ndarray:
+    """Pose 0's map M0 (n_0, 3) moved by the smooth field that best fits, in least squares weighted
+    by vertex area w, its disagreement Mk[perm] - M0 with pose k's map under the true
+    correspondence: Gaussian bumps on the icosphere(level) vertices, of width 1.5 times their
+    spacing, and a constant (each an ambient vector). Only located, never remeshed: it may fold."""
+    C = icosphere(level)[0]
+    spacing = np.sort(np.linalg.norm(C - C[0], axis=1))[1]
+    basis = np.exp(-((np.linalg.norm(M0[:, None] - C[None], axis=2) / (1.5 * spacing)) ** 2))
+    basis = np.c_[basis, np.ones(len(M0))]
+    root = np.sqrt(w / w.sum())[:, None]
+    coef = np.linalg.lstsq(basis * root, (Mk[perm] - M0) * root, rcond=None)[0]
+    return normalize(M0 + basis @ coef)
+
+
 def _stats(e) -> str:
     """'mean p95' columns (%) of distances e, or blanks where there are none."""
     return f"{100 * e.mean():7.2f} {100 * np.percentile(e, 95):7.2f}" if e is not None and e.size else f"{'-':>7s} {'-':>7s}"
@@ -129,6 +164,7 @@ def main():
     ap.add_argument("--align", choices=MODES, default=DEFAULT_MODE, help=f"alignment mode (default {DEFAULT_MODE})")
     ap.add_argument("--landmarks", type=int, default=LANDMARKS,
                     help=f"landmarks of the second alignment (default {LANDMARKS}, the goal's count)")
+    ap.add_argument("--floor", action="store_true", help="also the table of what a smooth warp can do at best")
     args = ap.parse_args()
     count = args.landmarks
     t_all = time.perf_counter()
@@ -143,7 +179,8 @@ def main():
             f"   {'mean %':>7s}   {'embedding':18s} {'embed s':>7s} {'align s':>7s} {'marks s':>7s}")
     print(f"  {'':10s} {'no landmarks':>23s}   {f'{count} landmarks':>23s}   {'oracle':>7s}")
     print(head)
-    rows, failures = [], []
+    rows, failures, floors = [], [], []
+    w0 = vertex_areas(V0, F0)
     for number, k in enumerate(int(x) for x in args.poses.split(",")):
         name = f"lion-{k:02d}"
         Vk, Fk = read(FOLDER / f"{name}.obj")
@@ -180,6 +217,10 @@ def main():
             if surface:
                 out.append(surface_errors(ms.P[0], ms.P[1], ms.F, V0, F0, Vk, motion, diag))
         rows.append(out)
+        if args.floor:
+            land = lambda M: landing_errors(M[0], M[1], Fm, Vm, perm, w0, diag)  # noqa: E731
+            floors.append((name, land(maps), None if marked is None else land(marked),
+                           *(land([smooth_fit(maps[0], maps[1], perm, w0, level), maps[1]]) for level in (0, 1))))
         e0, s0, e1, s1, e2 = out
         print(f"  {name:10s} {_stats(e0)} {_mean(s0)}   {_stats(e1)} {_mean(s1)}   {_mean(e2)}   "
               f"{method:18s} {t_embed:7.2f} {t_align:7.2f} {t_marks:7.2f}{'  warp failed' if marked is None else ''}",
@@ -200,6 +241,14 @@ def main():
     print(line)
     for failure in failures:
         print(f"  {failure}")
+    if floors:
+        cells = lambda values: " ".join(f"{'-' if v is None else f'{100 * v:.2f}':>9s}" for v in values)  # noqa: E731
+        print("\n  where pose 0's vertices land on pose k through the maps, mean % of the diagonal (--floor):")
+        print(f"  {'pose k':10s} {'none':>9s} {f'{count} marks':>9s} {'12 bumps':>9s} {'42 bumps':>9s}")
+        for name, *values in floors:
+            print(f"  {name:10s} {cells(values)}")
+        columns = [[f[i] for f in floors] for i in range(1, 5)]
+        print(f"  {'all':10s} {cells(None if None in c else np.mean(c) for c in columns)}")
     print(f"  total {time.perf_counter() - t_all:.1f} s ('embed s': both shapes of the pair, the reference embedded anew "
           "for each, as its area map starts from the pair's aligned conformal maps)")
 
