@@ -23,6 +23,7 @@ from multimorph.correspond.remesh import remesh
 from multimorph.errors import MultimorphError
 from multimorph.mesh.io import read
 from multimorph.sphere.embed import embed
+from multimorph.sphere.quality import solid_angles
 
 LIONS = MESHES / "blendsets" / "sumner-lion-poses"
 SPOT = MESHES / "genus0" / "spot.obj"
@@ -232,6 +233,66 @@ def test_a_stalled_warp_says_how_far_and_tries_only_what_differs(monkeypatch):
                                               f"{travel:.0f}° on the sphere; the farthest has to move {travel:.0f}°\\)"):
         warp_to_landmarks(S, F, idx, S[idx[::-1]], name="m")
     assert calls == [(step, ramp) for step, ramp, inflate in landmarks.TRIES if not inflate]
+
+
+def with_slivers(S, F, seed, count=80, squeeze=0.99999):
+    """S with `count` random vertices moved 99.999 % of the way to the midpoint of an edge of one of
+    their faces (where that folds nothing): slivers of relative height ~1e-5, as a stalled warp
+    leaves around its landmarks."""
+    rng = np.random.default_rng(seed)
+    X = S.copy()
+    for v in rng.choice(len(S), size=count, replace=False):
+        a, b = [u for u in F[rng.choice(np.flatnonzero((F == v).any(axis=1)))] if u != v]
+        Y = X.copy()
+        m = (X[a] + X[b]) / np.linalg.norm(X[a] + X[b])
+        Y[v] = X[v] + squeeze * (m - X[v])
+        Y[v] /= np.linalg.norm(Y[v])
+        if (det3(Y, F) > 0).all():
+            X = Y
+    return X
+
+
+def relative_heights(S, F):
+    """Every corner's distance to the great circle of the opposite edge (the plane through it and
+    the origin) divided by that edge's length (m, 3), as the warp measures its faces."""
+    out = []
+    for k in range(3):
+        x, a, b = S[F[:, k]], S[F[:, (k + 1) % 3]], S[F[:, (k + 2) % 3]]
+        n = np.cross(a, b)
+        out.append(np.einsum("ij,ij->i", x, n) / (np.linalg.norm(n, axis=1) * np.linalg.norm(b - a, axis=1)))
+    return np.stack(out, axis=1)
+
+
+def test_unblocking_reopens_slivers_and_holds_the_landmarks():
+    S, F = icosphere(3)
+    X = with_slivers(S, F, 1)
+    idx = np.array([3, 50, 400])
+    q = relative_heights(X, F).min(axis=1)
+    assert (q < 1e-4).sum() >= 40
+    Y = landmarks._unblocked(X, F, idx, solid_angles(S, F))
+    assert np.array_equal(Y[idx], X[idx])
+    assert_fold_free(Y, F)
+    assert (relative_heights(Y, F).min(axis=1) < 1e-4).sum() == 0
+
+
+def test_a_flow_stalled_near_its_targets_is_unblocked_before_it_gives_up(monkeypatch):
+    """Within UNBLOCK_BELOW of the targets a stall is taken for slivers in the way: the flow is
+    unblocked UNBLOCKS times before it ends; farther away (landmarks that would have to pass each
+    other) it ends at once. Here no step or relaxation moves anything, so every flow stalls where it
+    starts."""
+    S, F = icosphere(3)
+    idx = np.array([0, 5])
+    calls = []
+    monkeypatch.setattr(landmarks, "_local_safe_step", lambda X, *a: (X, None))
+    monkeypatch.setattr(landmarks._Relaxer, "__call__", lambda self, X, *a, **k: X)
+    monkeypatch.setattr(landmarks, "_unblocked", lambda X, *a: calls.append(1) or X)
+    tries = sum(1 for _, _, inflate in landmarks.TRIES if not inflate)
+    for distance, unblocked in ((0.5 * landmarks.UNBLOCK_BELOW, landmarks.UNBLOCKS), (2 * landmarks.UNBLOCK_BELOW, 0)):
+        calls.clear()
+        T = normalize(S[idx] + distance * normalize(np.cross(S[idx], [0.0, 0.0, 1.0])))
+        with pytest.raises(MultimorphError, match="the landmark warp stalls"):
+            warp_to_landmarks(S, F, idx, T)
+        assert len(calls) == tries * unblocked
 
 
 def smooth_warp(S, seed, amount):

@@ -14,11 +14,13 @@ The warp (`warp_to_landmarks`) is a flow: in increments, the landmarks move alon
 towards their targets, carrying the map with a smooth tangent displacement field (Shepard's
 weighting of their moves, flat around each landmark). Each increment goes all the way except
 near faces that would fold, where it slows down smoothly (`_local_safe_step`), and is followed by
-a few sweeps of local relaxation that reopen squeezed faces (`_Relaxer`); no step ever folds a
-face, so the map stays a bijection. Once the landmarks are within SNAP of their targets they are
-set onto them exactly. Maps with slivers or with clusters of triangles finer than the float
-spacing (conformal or Tutte maps of long limbs) are the hard cases; the flow is retried with
-smaller steps, and a warp that still cannot finish raises MultimorphError.
+a few sweeps of local relaxation that reopen squeezed faces (`_Relaxer`); where slivers still
+stop it near its targets, sweeps of the area relaxation (`sphere.authalic.relax_areas`, the
+landmarks held) reopen them and the flow goes on. No step ever folds a face, so the map stays a
+bijection. Once the landmarks are within SNAP of their targets they are set onto them exactly.
+Maps with slivers or with clusters of triangles finer than the float spacing (conformal or Tutte
+maps of long limbs) are the hard cases; the flow is retried with smaller steps, and a warp that
+still cannot finish raises MultimorphError.
 """
 
 from __future__ import annotations
@@ -46,7 +48,15 @@ INFLATE_DET = 1e-13
 STEP_FLOOR = 5e-15
 SHEPARD_POWER = 2.0
 MAX_INCREMENTS = 400
-STALL = 20  # increments without 0.1 % progress that end the flow
+STALL = 20  # increments without 0.1 % progress that end the flow,
+# unless it stalls within UNBLOCK_BELOW (chord) of its targets, where slivers around a landmark
+# block it: then UNBLOCK_SWEEPS sweeps of the area relaxation reopen them, at most UNBLOCKS times
+# per try (lion-07 with 32 and 40 landmarks stalled 0.00136 and 0.00678 short; now both finish).
+# Farther out a stall is landmarks that would have to pass each other, or steps too long, which
+# the next try's shorter ones may pass; unblocking did not move lion-07's first try from 0.12.
+UNBLOCKS = 8
+UNBLOCK_SWEEPS = 50
+UNBLOCK_BELOW = 0.05
 # relaxation (`_Relaxer`): sweeps after each increment, at the end of the flow, and before a snap
 RELAX_SWEEPS = 3
 DRAG_SWEEPS = 2000
@@ -390,11 +400,26 @@ def _slerp(P, T, limit):
     return np.where((angle <= limit)[:, None], T, normalize(Q))
 
 
+def _unblocked(X, F, idx, target):
+    """X (n, 3) after UNBLOCK_SWEEPS sweeps of `sphere.authalic.relax_areas` towards the face solid
+    angles target (m,) (the map's before the warp), the landmarks idx held: slivers that stop the
+    flow, which the relaxation by the map's own one-rings (`_Relaxer`) does not open, reopen."""
+    from ..sphere.authalic import relax_areas
+
+    free = np.ones(len(X), dtype=bool)
+    free[idx] = False
+    return relax_areas(X, F, target, UNBLOCK_SWEEPS, free)
+
+
 def _flow(X, F, idx, T, relax, step_angle, ramp):
     """The landmark flow from X (n, 3): increments of at most step_angle along the great circles to
     T, carried by `_field`, taken by `_local_safe_step`, each followed by a few relaxation sweeps;
-    when the flow stops getting closer, relaxation alone. Returns the map."""
-    history = []
+    where it stops getting closer, `_unblocked` (at most UNBLOCKS times), then relaxation alone.
+    Returns the map."""
+    from ..sphere.quality import solid_angles
+
+    areas = np.maximum(solid_angles(X, F), 1e-300)
+    history, unblocks = [], 0
     for _ in range(MAX_INCREMENTS):
         P = X[idx]
         left = np.linalg.norm(P - T, axis=1).max()
@@ -402,7 +427,10 @@ def _flow(X, F, idx, T, relax, step_angle, ramp):
             return X
         history.append(left)
         if len(history) > STALL and left > (1 - 1e-3) * history[-1 - STALL]:
-            break
+            if unblocks == UNBLOCKS or left > UNBLOCK_BELOW:
+                break
+            X, history, unblocks = _unblocked(X, F, idx, areas), [], unblocks + 1
+            continue
         Q = _slerp(P, T, step_angle)
         # the gnomonic displacement: normalize(P + D) is exactly Q
         D = Q / np.einsum("ij,ij->i", P, Q)[:, None] - P

@@ -563,6 +563,18 @@ def _relax(S, F, target, sweep, active, backtracks=6):
     return S
 
 
+def relax_areas(S, F, target, sweeps: int, active=None) -> np.ndarray:
+    """S (n, 3), a fold-free map of F (m, 3), after `sweeps` sweeps of the vertex-by-vertex moves
+    of `_relax` over the active vertices (n,) bool (default all) towards the face solid angles
+    target (m,), all positive. No move folds a face, and the barrier of the energy reopens
+    slivers: what the landmark warp uses where they block its way."""
+    sweep = _sweep_order(F, foldfree.coloring(F, len(S)))
+    active = np.ones(len(S), dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    for _ in range(sweeps):
+        S = _relax(S, F, target, sweep, active)
+    return S
+
+
 def _step_target(target, sa):
     """The face areas (m,) a stretch step aims at: the targets (m,), or where the current solid
     angles sa (m,) are far from them, the areas on the way there (log ratios scaled down to a mean
