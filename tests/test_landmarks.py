@@ -264,6 +264,8 @@ def relative_heights(S, F):
 
 
 def test_unblocking_reopens_slivers_and_holds_the_landmarks():
+    """Sweeps of the area relaxation towards the unsqueezed map's face areas reopen every sliver
+    (relative height ~1e-5 -> above 1e-4), fold nothing, and leave the landmarks bit for bit."""
     S, F = icosphere(3)
     X = with_slivers(S, F, 1)
     idx = np.array([3, 50, 400])
