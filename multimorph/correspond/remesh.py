@@ -70,7 +70,9 @@ def resample(V, F, S, grid_S, index=None) -> np.ndarray:
     """Place the grid points grid_S (k, 3) on the surface V (n, 3), F (m, 3) through its sphere map
     S (n, 3): each point's barycentric coordinates in the map triangle holding it, applied to the
     original triangle. Returns P (k, 3)."""
-    face, bary = locate(S, F, grid_S, index=index)
+    # one candidate: a point on an edge is placed at the same spot from either face (to rounding),
+    # so the best of several is not needed; the misses walk (8 x 41k points: 7 % off remesh)
+    face, bary = locate(S, F, grid_S, index=index, candidates=1)
     return interpolate(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64), face, bary)
 
 
