@@ -10,9 +10,10 @@ rho <= R of one of its pieces' centres, R one radius for the whole mesh. Each pi
 closest to holding the query point (power distance), and a point's nearest few prove its answer
 for most points near the surface, a longer list for most of the rest; the others get every
 triangle with a piece centre closer than u + rho tested (u an upper bound of the distance), found
-for all points at once by one fixed-radius search between two KD-trees per group of similar u. A candidate's plane must be
-within u too (most neighbours of the closest triangle tilt away). Queries run in Z-order, which
-keeps the tree in cache. Nothing loops over points or triangles in Python.
+for all points at once by one fixed-radius search between two KD-trees per group of similar u.
+A candidate's plane must be within u too (most neighbours of the closest triangle tilt away).
+Queries run in Z-order, which keeps the tree in cache. Nothing loops over points or triangles in
+Python.
 """
 
 from __future__ import annotations
