@@ -310,3 +310,30 @@ def test_a_start_whose_rebalancing_cannot_be_untangled_is_kept():
     S, info = multimorph.embed(W, G, method="area", return_info=True)
     assert info["fallback"] is None
     check(W, G, S)
+
+
+def test_a_factor_whose_first_solve_misses_is_replaced_by_a_cholesky_factor(monkeypatch):
+    # the unpivoted factors (LDL^T below sparse.ND_MIN_SIZE unknowns, SuperLU in a nested-dissection
+    # order above) can lose the solution of a chart matrix that is definite only up to round-off:
+    # the first solve is checked against the matrix, and a miss refactors it by Cholesky
+    import scipy.sparse as sp
+
+    from multimorph.sphere import sparse
+
+    V, F = icosphere(3)
+    n = len(V)
+    i, j = np.r_[F[:, 0], F[:, 1], F[:, 2]], np.r_[F[:, 1], F[:, 2], F[:, 0]]
+    W = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    W = ((W + W.T) > 0).astype(float)
+    A = (sp.diags(np.asarray(W.sum(axis=1)).ravel() + 0.1) - W).tocsr()
+    B = np.random.default_rng(3).normal(size=(n, 2))
+    good = authalic._Factor(A)
+    assert good._lu is not None and good._chol is None  # LDL^T, not cholespy
+    X = good.solve(B)
+    assert np.abs(A @ X - B).max() < 1e-10 and good._chol is None
+    real = sparse.LDL.solve
+    monkeypatch.setattr(sparse.LDL, "solve", lambda self, B: 1.01 * real(self, B))  # a 1 % miss
+    bad = authalic._Factor(A)
+    X = bad.solve(B)
+    assert bad._chol is not None
+    assert np.abs(A @ X - B).max() < 1e-10

@@ -360,6 +360,29 @@ def test_nested_dissection_order_solves_exactly_with_less_fill():
     assert factor._lu.L.nnz < mmd.L.nnz
 
 
+def test_ldl_factor_solves_every_shape_of_right_hand_side():
+    import scipy.sparse as sp
+
+    from multimorph.mesh.laplacian import cotan_laplacian
+    from multimorph.samples import geodesic_sphere
+    from multimorph.sphere.sparse import LDL
+
+    V, F = geodesic_sphere(24)  # 5,762 vertices
+    n = len(V)
+    V = V * (1.0 + 0.2 * np.sin(3.0 * V[:, :1]))
+    L = cotan_laplacian(V, F)
+    I = np.flatnonzero(np.arange(n) % 89 != 0)  # a Dirichlet problem on a subset of the vertices
+    A = L[I][:, I].tocsc()
+    factor = LDL(A)
+    rng = np.random.default_rng(2)
+    for B in (rng.normal(size=len(I)), rng.normal(size=(len(I), 3)), np.zeros((len(I), 0))):
+        X = factor.solve(B)
+        assert X.shape == B.shape
+        assert np.abs(A @ X - B).max(initial=0.0) < 1e-9 * np.abs(B).max(initial=1.0)
+    with pytest.raises(RuntimeError):
+        LDL(sp.block_diag([A, sp.csc_matrix((1, 1))], format="csc"))  # a zero pivot: singular
+
+
 def test_raised_weights_stay_local_on_a_mesh_with_slivers():
     # decimated-max has slivers whose negative cotan weights fold the first planar map; raising
     # only the weights at the folds (a ring more each pass) keeps the rest conformal. Below the

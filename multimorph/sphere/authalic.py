@@ -40,7 +40,7 @@ from ..mesh.measure import cross
 from . import foldfree
 from .foldfree import _normalize
 from .quality import coverage_error, solid_angles
-from .sparse import ND_MIN_SIZE, Factor, nested_dissection, restrict
+from .sparse import LDL, ND_MIN_SIZE, Factor, nested_dissection, restrict
 
 # stop once the mean |log area ratio| is this small
 TOLERANCE = 0.03
@@ -141,20 +141,21 @@ def _frames(X):
 
 
 class _Factor:
-    """A sparse factor of an SPD matrix A (k, k): SuperLU without pivoting in a nested-dissection
-    order of the unknowns when order (k,) is given and A is large (`sparse.Factor`), else a
-    Cholesky factor by cholespy (SuperLU with partial pivoting if cholespy is missing). The chart
-    matrices are definite only up to round-off on meshes with near-degenerate faces, where LU
-    without pivoting can lose the solution: its first solve is verified, and if the residual is not
-    small the matrix is factored by cholespy instead."""
+    """A sparse factor of an SPD matrix A (k, k): LDL^T (`sparse.LDL`) below ND_MIN_SIZE unknowns,
+    SuperLU in a nested-dissection order of the unknowns (order (k,), `sparse.Factor`) above, both
+    without pivoting, and a Cholesky factor by cholespy for a large A without an order (SuperLU
+    with partial pivoting if cholespy is missing). The chart matrices are definite only up to
+    round-off on meshes with near-degenerate faces, where a factor without pivoting can lose the
+    solution: its first solve is verified, and if the residual is not small the matrix is factored
+    by cholespy instead."""
 
     def __init__(self, A, order=None):
         self._A = A.tocsr()
         self.n = A.shape[0]
         self._lu = self._chol = None
         self._unchecked = False
-        if order is not None and self.n >= ND_MIN_SIZE:
-            self._lu = Factor(self._A, order)
+        if self.n < ND_MIN_SIZE or order is not None:
+            self._lu = LDL(self._A) if self.n < ND_MIN_SIZE else Factor(self._A, order)
             self._unchecked = True
             return
         self._cholesky()
@@ -179,7 +180,9 @@ class _Factor:
             self._unchecked = False
             with np.errstate(all="ignore"):
                 R = self._A @ X - B
-                good = np.all(np.isfinite(X)) and np.linalg.norm(R) <= 1e-8 * max(np.linalg.norm(B), 1e-300)
+                # squared norms as sums, not np.linalg.norm: its dot product of a long vector wakes
+                # numpy's BLAS threads, which then spin on the other core for a while
+                good = np.all(np.isfinite(X)) and (R * R).sum() <= 1e-16 * max((B * B).sum(), 1e-300)
             if good:
                 return X
             self._cholesky()

@@ -8,11 +8,17 @@ largest variance, numbers the two halves first and the separating vertices last,
 to keep that order, SuperLU factors the same matrices in ~0.2 s and ~0.8 s (plus ~0.07 s and
 ~0.5 s for the ordering). The ordering is computed once per mesh from its vertex positions and
 reused for every submatrix (a subset of a nested-dissection order is one of the induced subgraph).
+Below ND_MIN_SIZE unknowns an LDL^T factor (`LDL`: QDLDL, in its own approximate-minimum-degree
+order) is faster still: the graph Laplacian of half the armadillo split 4:1 (29k unknowns) in
+0.05 s, against 0.08 s for SuperLU (minimum degree) and 0.16 s for cholespy's CHOLMOD, whose
+supernodes run on the reference BLAS it ships with; above it QDLDL falls behind (327k unknowns:
+11 s, SuperLU in nested dissection 1.6 s).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -131,6 +137,27 @@ class Factor:
             return self._lu.solve(B)
         X = np.empty_like(B)
         X[self.perm] = self._lu.solve(np.ascontiguousarray(B[self.perm]))
+        return X
+
+    __call__ = solve
+
+
+class LDL:
+    """LDL^T factor (QDLDL, without pivoting) of a sparse symmetric positive definite matrix A (k, k)
+    of fewer than about ND_MIN_SIZE unknowns. solve(B) for B (k,) or (k, r). Raises RuntimeError
+    where a pivot is zero."""
+
+    def __init__(self, A):
+        self.k = A.shape[0]
+        self._ldl = qdldl.Solver(sp.triu(A, format="csc"), upper=True)
+
+    def solve(self, B):
+        B = np.asarray(B, dtype=np.float64)
+        if B.ndim == 1:
+            return self._ldl.solve(B)
+        X = np.empty_like(B)
+        for j in range(B.shape[1]):  # QDLDL solves one right-hand side at a time
+            X[:, j] = self._ldl.solve(np.ascontiguousarray(B[:, j]))
         return X
 
     __call__ = solve
