@@ -33,6 +33,7 @@ import numpy as np
 from ..errors import MultimorphError
 from ..mesh.io import read_limited
 from ..mesh.measure import cross
+from ..sphere.foldfree import coloring
 from .grids import normalize
 
 MAX_BYTES = 16 * 1024 * 1024
@@ -227,34 +228,6 @@ def _field(P, D, X):
     return out - np.einsum("ij,ij->i", out, X)[:, None] * X
 
 
-def _colors(F, n):
-    """Vertex colours (n,), no edge joining two vertices of one colour (rounds of random-priority
-    local maxima): vertices of one colour share no face, so they can move at once."""
-    import scipy.sparse as sp
-
-    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    A = sp.coo_matrix((np.ones(2 * len(i)), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n)).tocsr()
-    r, c_ = A.nonzero()
-    pri = np.random.default_rng(0).random(n)
-    color = np.full(n, -1)
-    c = 0
-    while (color < 0).any():
-        blocked = np.zeros(n, dtype=bool)
-        while True:
-            eligible = (color < 0) & ~blocked
-            if not eligible.any():
-                break
-            p = np.where(eligible, pri, -1.0)
-            mx = np.full(n, -1.0)
-            np.maximum.at(mx, r, p[c_])
-            win = eligible & (p > mx)
-            color[win] = c
-            blocked |= (A @ win.astype(np.float64)) > 0
-        c += 1
-    return color
-
-
 class _Relaxer:
     """Gauss-Seidel moves of a map, colour by colour, that never fold a face: det[x, a, b] is linear
     in the moving corner x, so every candidate move is checked exactly on all of x's faces by their
@@ -272,7 +245,7 @@ class _Relaxer:
         self.is_mark = np.zeros(n, dtype=bool)
         self.is_mark[idx] = True
         self.idx = idx
-        color = _colors(F, n)
+        color = coloring(F, n)  # vertices of one colour share no face: they move at once
         corners = np.concatenate([F, np.roll(F, -1, axis=1), np.roll(F, -2, axis=1)])  # (vertex, a, b)
         self.classes = []
         for c in range(color.max() + 1):
