@@ -20,12 +20,18 @@ triangulations.
 Part 4 (in a full run; alone with --shuffled): the smooth genus-0 meshes and all lion poses with
 their vertices and faces shuffled (two seeds), through the area map: its starts depend on the
 vertex order (the band map's poles), so a shuffle takes other paths through it.
+Part 5 (alone with --factors): the sparse factorizations the maps spend their time on, of the graph
+Laplacian of half a mesh (its vertices below the median x, held at the rest: the Dirichlet problem
+of a chart), by each solver: LDL^T (QDLDL, `sphere.sparse.LDL`, which the area map uses below
+ND_MIN_SIZE unknowns), SuperLU in minimum degree and in the nested-dissection order
+(`sphere.sparse.Factor`), and cholespy's CHOLMOD; best of 3 (of 1 above 100k unknowns), for the
+armadillo, the armadillo split 4:1, igea and a geodesic sphere of 655k vertices.
 Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES] [--runs K]
-[--no-scaling] [--angle-floor] [--shuffled] (--quick: no igea nor the split armadillo, sizes to 100k; --full:
+[--no-scaling] [--angle-floor] [--shuffled] [--factors] (--quick: no igea nor the split armadillo, sizes to 100k; --full:
 also the area map at 500k vertices, which takes minutes; --only: part 1 only for the meshes whose
 name contains one of the comma-separated words, "none" for no mesh; --methods: comma-separated
 subset of the methods; --runs: runs at 50k for the median, default 3; --angle-floor: part 3 alone;
---shuffled: part 4 alone).
+--shuffled: part 4 alone; --factors: part 5 alone).
 """
 
 from __future__ import annotations
@@ -261,6 +267,49 @@ def bench_shuffled(seeds=(11, 12)):
     return misses
 
 
+def bench_factors(runs=3):
+    """Prints part 5."""
+    import cholespy
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from multimorph.sphere.sparse import LDL, nested_dissection, restrict
+
+    print(f"factor seconds of half a mesh's graph Laplacian (best of {runs}; of 1 above 100k unknowns)")
+    print(f"{'mesh':20s} {'unknowns':>8s} {'LDL':>7s} {'SuperLU md':>10s} {'SuperLU nd':>10s} {'cholespy':>8s}")
+    armadillo = multimorph.read(GENUS0 / "armadillo.obj")
+    cases = [("armadillo", armadillo), ("armadillo split 4:1", split4(*armadillo)),
+             ("igea", multimorph.read(GENUS0 / "igea.ply")), ("geodesic sphere", samples.geodesic_sphere(256))]
+    for name, (V, F) in cases:
+        n = len(V)
+        E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+        W = sp.csr_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n))
+        W.data[:] = 1.0  # each edge once
+        I = np.flatnonzero(V[:, 0] < np.median(V[:, 0]))
+        A = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W)[I][:, I].tocsc()
+        order = restrict(nested_dissection(V, F), I, n)
+        low = sp.tril(A).tocoo()
+        solvers = {
+            "ldl": lambda: LDL(A),
+            "md": lambda: spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                    options={"SymmetricMode": True}),
+            "nd": lambda: spla.splu(A[order][:, order].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                                    options={"SymmetricMode": True}),
+            "cholespy": lambda: cholespy.CholeskySolverD(len(I), low.row.astype(np.int32), low.col.astype(np.int32),
+                                                         low.data, cholespy.MatrixType.COO),
+        }
+        best = {}
+        for key, make in solvers.items():
+            times = []
+            for _ in range(runs if len(I) < 100_000 else 1):
+                t = time.perf_counter()
+                make()
+                times.append(time.perf_counter() - t)
+            best[key] = min(times)
+        print(f"{name:20s} {len(I):8d} {best['ldl']:7.3f} {best['md']:10.3f} {best['nd']:10.3f} "
+              f"{best['cholespy']:8.3f}", flush=True)
+
+
 def _arguments():
     import argparse
 
@@ -274,6 +323,7 @@ def _arguments():
     ap.add_argument("--no-scaling", action="store_true", help="part 1 alone")
     ap.add_argument("--angle-floor", action="store_true", help="part 3 alone")
     ap.add_argument("--shuffled", action="store_true", help="part 4 alone")
+    ap.add_argument("--factors", action="store_true", help="part 5 alone")
     return ap.parse_args()
 
 
@@ -284,6 +334,9 @@ def main():
         return
     if args.shuffled:
         bench_shuffled()
+        return
+    if args.factors:
+        bench_factors()
         return
     quick = args.quick
     methods = [m for m in args.methods.split(",") if m in METHODS]

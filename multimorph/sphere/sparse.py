@@ -9,10 +9,10 @@ to keep that order, SuperLU factors the same matrices in ~0.2 s and ~0.8 s (plus
 ~0.5 s for the ordering). The ordering is computed once per mesh from its vertex positions and
 reused for every submatrix (a subset of a nested-dissection order is one of the induced subgraph).
 Below ND_MIN_SIZE unknowns an LDL^T factor (`LDL`: QDLDL, in its own approximate-minimum-degree
-order) is faster still: the graph Laplacian of half the armadillo split 4:1 (29k unknowns) in
-0.05 s, against 0.08 s for SuperLU (minimum degree) and 0.16 s for cholespy's CHOLMOD, whose
-supernodes run on the reference BLAS it ships with; above it QDLDL falls behind (327k unknowns:
-11 s, SuperLU in nested dissection 1.6 s).
+order) is faster still (`bench/embed.py --factors`): half the armadillo split 4:1 (29k unknowns)
+in 0.06 s, against 0.10-0.13 s for SuperLU and 0.18 s for cholespy's CHOLMOD, whose supernodes run
+on the reference BLAS it ships with; above it QDLDL falls behind (half of igea, 67k unknowns:
+0.40 s, SuperLU in nested dissection 0.34 s; 327k unknowns: 5.7 s and 3.5 s).
 """
 
 from __future__ import annotations
