@@ -312,20 +312,26 @@ def test_a_start_whose_rebalancing_cannot_be_untangled_is_kept():
     check(W, G, S)
 
 
-def test_a_factor_whose_first_solve_misses_is_replaced_by_a_cholesky_factor(monkeypatch):
-    # the unpivoted factors (LDL^T below sparse.ND_MIN_SIZE unknowns, SuperLU in a nested-dissection
-    # order above) can lose the solution of a chart matrix that is definite only up to round-off:
-    # the first solve is checked against the matrix, and a miss refactors it by Cholesky
+def _shifted_graph_laplacian(shift):
+    """D - W + shift I (n, n), csr, of the graph of a level-3 icosphere."""
     import scipy.sparse as sp
-
-    from multimorph.sphere import sparse
 
     V, F = icosphere(3)
     n = len(V)
     i, j = np.r_[F[:, 0], F[:, 1], F[:, 2]], np.r_[F[:, 1], F[:, 2], F[:, 0]]
     W = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
     W = ((W + W.T) > 0).astype(float)
-    A = (sp.diags(np.asarray(W.sum(axis=1)).ravel() + 0.1) - W).tocsr()
+    return (sp.diags(np.asarray(W.sum(axis=1)).ravel() + shift) - W).tocsr()
+
+
+def test_a_factor_whose_first_solve_misses_is_replaced_by_a_cholesky_factor(monkeypatch):
+    # the unpivoted factors (LDL^T below sparse.ND_MIN_SIZE unknowns, SuperLU in a nested-dissection
+    # order above) can lose the solution of a chart matrix that is definite only up to round-off:
+    # the first solve is checked against the matrix, and a miss refactors it by Cholesky
+    from multimorph.sphere import sparse
+
+    A = _shifted_graph_laplacian(0.1)
+    n = A.shape[0]
     B = np.random.default_rng(3).normal(size=(n, 2))
     good = authalic._Factor(A)
     assert good._lu is not None and good._chol is None  # LDL^T, not cholespy
@@ -337,3 +343,23 @@ def test_a_factor_whose_first_solve_misses_is_replaced_by_a_cholesky_factor(monk
     X = bad.solve(B)
     assert bad._chol is not None
     assert np.abs(A @ X - B).max() < 1e-10
+
+
+def test_a_missed_solve_of_a_matrix_not_definite_in_floating_point_is_refactored_with_pivoting(monkeypatch):
+    # where the checked solve misses and cholespy refuses the matrix as not definite, LU with
+    # partial pivoting solves it; before, the error escaped from solve(), outside the callers'
+    # handling of a factor that cannot be made
+    from multimorph.sphere import sparse
+
+    # shifted between its two smallest eigenvalues (0 and 0.067): symmetric, nonsingular, indefinite
+    A = _shifted_graph_laplacian(-0.05)
+    n = A.shape[0]
+    B = np.random.default_rng(4).normal(size=(n, 2))
+    real = sparse.LDL.solve
+    monkeypatch.setattr(sparse.LDL, "solve", lambda self, B: 1.01 * real(self, B))
+    factor = authalic._Factor(A)
+    X = factor.solve(B)
+    assert factor._chol is None and factor._lu is not None
+    assert np.abs(A @ X - B).max() < 1e-9
+    X = factor.solve(B[:, 0])  # and later solves by the same factor
+    assert np.abs(A @ X - B[:, 0]).max() < 1e-9

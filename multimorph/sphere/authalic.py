@@ -185,8 +185,12 @@ class _Factor:
                 good = np.all(np.isfinite(X)) and (R * R).sum() <= 1e-16 * max((B * B).sum(), 1e-300)
             if good:
                 return X
-            self._cholesky()
-            if self._chol is None:  # pragma: no cover
+            try:
+                self._cholesky()
+            except ValueError:
+                # not definite in floating point, which cholespy refuses: LU with partial pivoting
+                self._lu = sla.splu(self._A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+            if self._chol is None:
                 return self._lu.solve(B)
         X = np.zeros_like(B)
         self._chol.solve(B, X)
