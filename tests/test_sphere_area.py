@@ -337,6 +337,8 @@ def test_a_factor_whose_first_solve_misses_is_replaced_by_a_cholesky_factor(monk
     assert good._lu is not None and good._chol is None  # LDL^T, not cholespy
     X = good.solve(B)
     assert np.abs(A @ X - B).max() < 1e-10 and good._chol is None
+    assert good.refactor((2.0 * A).tocsr())  # the same pattern: factored again on the old analysis
+    assert np.abs(2.0 * (A @ good.solve(B)) - B).max() < 1e-10
     real = sparse.LDL.solve
     monkeypatch.setattr(sparse.LDL, "solve", lambda self, B: 1.01 * real(self, B))  # a 1 % miss
     bad = authalic._Factor(A)

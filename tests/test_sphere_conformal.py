@@ -381,6 +381,16 @@ def test_ldl_factor_solves_every_shape_of_right_hand_side():
         assert np.abs(A @ X - B).max(initial=0.0) < 1e-9 * np.abs(B).max(initial=1.0)
     with pytest.raises(RuntimeError):
         LDL(sp.block_diag([A, sp.csc_matrix((1, 1))], format="csc"))  # a zero pivot: singular
+    # new values on the same pattern are factored on the old analysis; another pattern is refused
+    B = rng.normal(size=(len(I), 2))
+    A2 = (A + sp.diags(rng.uniform(0.5, 2.0, size=len(I)))).tocsc()
+    assert factor.refactor(A2)
+    assert np.abs(A2 @ factor.solve(B) - B).max() < 1e-9 * np.abs(B).max()
+    fewer = A2.tocoo()
+    gone = (fewer.row == 0) & (fewer.col > 0) | (fewer.col == 0) & (fewer.row > 0)  # vertex 0's edges
+    fewer = sp.csc_matrix((fewer.data[~gone], (fewer.row[~gone], fewer.col[~gone])), shape=A2.shape)
+    assert not factor.refactor(fewer)
+    assert np.abs(A2 @ factor.solve(B) - B).max() < 1e-9 * np.abs(B).max()  # still A2's factor
 
 
 def test_raised_weights_stay_local_on_a_mesh_with_slivers():

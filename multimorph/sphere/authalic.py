@@ -16,8 +16,9 @@ centred each time on the most uneven faces (or, after a step that gained little,
 last charts). A step solves the Laplacian whose weights are the cotangents of the current image
 scaled by each face's area ratio sphere / mesh; with equal ratios the current map solves it, so
 equal area is the fixed point, and faces that are too large get stiffer and shrink; far from it a
-step aims only part of the way (`_step_target`), where its linearization still holds. A chart's
-factor preconditions conjugate gradients for later steps while its vertices stay put. Each
+step aims only part of the way (`_step_target`), where its linearization still holds. While a
+chart's vertices stay put, later steps factor its matrix again on the first factor's analysis
+(LDL^T), or are solved by conjugate gradients preconditioned by it (SuperLU, for large charts). Each
 candidate is accepted only as far as `foldfree.largest_safe_step` allows: no fold ever appears.
 Faces the step left far from their share, or that nearly stopped it, get vertex-by-vertex Newton
 moves on sum t (σ + 1/σ) (σ = area ratio, t = target area), whose 1/σ term is a barrier: such a
@@ -170,6 +171,16 @@ class _Factor:
         low = sp.tril(self._A).tocoo()
         self._chol = cholespy.CholeskySolverD(self.n, low.row.astype(np.int32), low.col.astype(np.int32),
                                               low.data.astype(np.float64), cholespy.MatrixType.COO)
+
+    def refactor(self, A) -> bool:
+        """Factor A (k, k) in place of the matrix given, if this is an LDL^T factor and A has the
+        same nonzero pattern (`sparse.LDL.refactor`); its first solve is verified again. Returns
+        whether it did."""
+        if not (isinstance(self._lu, LDL) and self._lu.refactor(A)):
+            return False
+        self._A = A.tocsr()
+        self._unchecked = True
+        return True
 
     def solve(self, B):
         B = np.ascontiguousarray(B, dtype=np.float64)
@@ -390,7 +401,7 @@ def _sphere(frac, phi):
 
 class _Chart:
     """One hemisphere of the stretch-energy iteration: the vertices that move (fixed at creation),
-    the stereographic chart that views them, and the factor that preconditions its solves."""
+    the stereographic chart that views them, and the factor of its last step's matrix."""
 
     def __init__(self, S, F, center, reach=0.1, order=None):
         self.order = order  # elimination order of all vertices, restricted to the moving ones
@@ -410,7 +421,7 @@ class _Chart:
     def _refresh(self, S, F):
         """Choose the moving vertices again once the map has drifted: a held vertex inside the
         hemisphere holds back everything around it, and a moving one near the projection point
-        sits where the chart stretches most. Until then the old factor preconditions the solves."""
+        sits where the chart stretches most. Until then the old factor serves the solves."""
         z = S @ self.p
         if np.any(z[self.B] < self.reach - MARGIN[0]) or np.any(z[self.I] > self.reach + MARGIN[1]):
             self._select(S, F)
@@ -430,7 +441,11 @@ class _Chart:
         A = L[self.I][:, self.I].tocsr()
         rhs = -(L[self.I][:, self.B] @ h[self.B])
         hI = None
-        if self.factor is not None:
+        if self.factor is not None and self.factor.refactor(A):
+            # the same moving vertices: an LDL^T factor is made again on its own analysis, at
+            # about the cost of a few conjugate-gradient iterations
+            hI = self.factor.solve(rhs)
+        elif self.factor is not None:
             with np.errstate(all="ignore"):
                 hI, ok = _pcg(A, rhs, h[self.I], self.factor, rtol=1e-6, max_iter=25)
             if not ok or not np.all(np.isfinite(hI)):

@@ -149,7 +149,19 @@ class LDL:
 
     def __init__(self, A):
         self.k = A.shape[0]
-        self._ldl = qdldl.Solver(sp.triu(A, format="csc"), upper=True)
+        U = sp.triu(A, format="csc")
+        self._pattern = (U.indptr, U.indices)
+        self._ldl = qdldl.Solver(U, upper=True)
+
+    def refactor(self, A) -> bool:
+        """Factor A (k, k) in place of the matrix given, reusing its ordering and symbolic analysis
+        (about half the work of a new factor), if A has the same nonzero pattern; returns whether
+        it did (else the factor is unchanged)."""
+        U = sp.triu(A, format="csc")
+        if not (np.array_equal(U.indptr, self._pattern[0]) and np.array_equal(U.indices, self._pattern[1])):
+            return False
+        self._ldl.update(U, upper=True)
+        return True
 
     def solve(self, B):
         B = np.asarray(B, dtype=np.float64)
