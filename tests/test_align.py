@@ -252,7 +252,7 @@ def test_warp_brings_two_lion_poses_closer_and_keeps_their_area_maps_even():
     fold-free, and as even as an area map must be. The area maps are chaotic in round-off, so the
     pair is also taken with its coordinates scaled by 1 + 1e-15, 3e-15 and 1e-14, which gives
     other area maps: pose 3 at ico:3, warped / auto 0.95, 0.85, 0.94, 0.81 (and 0.99, 0.83, 0.85,
-    0.78 for the same code with another summation order in the chart matrices)."""
+    0.78 with the chart matrices summed in another order, which was tried)."""
     from multimorph.correspond.compatible import embed_for_alignment
     from multimorph.sphere.quality import log_area_ratios
 

@@ -366,30 +366,3 @@ def test_a_missed_solve_of_a_matrix_not_definite_in_floating_point_is_refactored
     X = factor.solve(B[:, 0])  # and later solves by the same factor
     assert np.abs(A @ X - B[:, 0]).max() < 1e-9
 
-
-def test_a_chart_system_is_the_laplacian_of_its_moving_vertices_and_their_held_neighbours():
-    # checked against the dense Laplacian D - W of the chart's faces, summed here edge by edge,
-    # over random charts and weights (negative ones too: cotangents of obtuse corners)
-    V, F = icosphere(3)
-    n = len(V)
-    rng = np.random.default_rng(5)
-    for _ in range(6):
-        axis = rng.normal(size=3)
-        free = V @ (axis / np.linalg.norm(axis)) < rng.uniform(-0.3, 0.6)
-        faces = np.flatnonzero(free[F].any(axis=1))
-        system = authalic._ChartSystem(F[faces], free)
-        h = rng.normal(size=(n, 2))
-        for _ in range(2):
-            w = rng.uniform(-0.3, 1.0, size=(len(faces), 3))
-            A, rhs = system(w, h)
-            W = np.zeros((n, n))
-            for c in range(3):
-                a, b = F[faces, (c + 1) % 3], F[faces, (c + 2) % 3]
-                np.add.at(W, (a, b), 0.5 * w[:, c])
-                np.add.at(W, (b, a), 0.5 * w[:, c])
-            L = np.diag(W.sum(axis=1)) - W
-            I, B = np.flatnonzero(free), np.flatnonzero(~free)
-            assert np.allclose(A.toarray(), L[np.ix_(I, I)], rtol=0, atol=1e-12)
-            assert np.allclose(rhs, -L[np.ix_(I, B)] @ h[B], rtol=0, atol=1e-12)
-            # one pattern for every step of the chart, whatever its weights
-            assert np.array_equal(A.indptr, system.indptr) and np.array_equal(A.indices, system.indices)

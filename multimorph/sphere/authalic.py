@@ -399,58 +399,6 @@ def _sphere(frac, phi):
 # ---------------------------------------------------------------- stage 2: towards equal area
 
 
-def _csr_layout(rows, cols, shape):
-    """The CSR structure (indptr, indices) of a matrix of the given shape with entries at (rows,
-    cols) (each (e,), repeats allowed), and the slot (e,) of each entry in its data array: the
-    data of any values at those places is np.bincount(slot, values, minlength=len(indices))."""
-    width = max(shape[1], 1)
-    keys, slot = np.unique(rows * width + cols, return_inverse=True)
-    return np.searchsorted(keys // width, np.arange(shape[0] + 1)), keys % width, slot
-
-
-class _ChartSystem:
-    """The Dirichlet problem of a chart's faces Fk (mk, 3) with the vertices free (n,) bool moving:
-    called with per-corner weights w (mk, 3) (as `_laplacian` takes them) and positions h (n, 2),
-    it returns A (k, k), the Laplacian's rows and columns of the k moving vertices (in index
-    order), and the right side (k, 2) that their held neighbours' h give. The nonzero pattern is
-    laid out once per chart and each step's weights are summed into it: no sparse matrix of all
-    vertices, no sort of its entries, no sparse indexing (4x faster), and A keeps one pattern,
-    which `sparse.LDL.refactor` reuses."""
-
-    def __init__(self, Fk, free):
-        moving = np.flatnonzero(free)
-        touched = np.unique(Fk)
-        self.held = touched[~free[touched]]
-        k, held = len(moving), len(self.held)
-        local = np.full(len(free), -1, dtype=np.int64)
-        local[moving] = np.arange(k)
-        local[self.held] = k + np.arange(held)
-        Fl = local[Fk]
-        # both directions of the edge opposite each corner, in the order of `_edge_matrix`
-        i = np.concatenate([Fl[:, 1], Fl[:, 2], Fl[:, 0], Fl[:, 2], Fl[:, 0], Fl[:, 1]])
-        j = np.concatenate([Fl[:, 2], Fl[:, 0], Fl[:, 1], Fl[:, 1], Fl[:, 2], Fl[:, 0]])
-        row = np.flatnonzero(i < k)  # the entries of the moving vertices' rows, which their degrees sum
-        inner = row[j[row] < k]  # those between two moving vertices: -w in A
-        self.out = row[j[row] >= k]  # those to a held vertex: w h_held on the right side
-        # A's entries: -w of the inner ones, then +w of every row entry on its diagonal
-        self.pick = np.concatenate([inner, row])
-        self.sign = np.concatenate([-np.ones(len(inner)), np.ones(len(row))])
-        self.shape = (k, k)
-        self.indptr, self.indices, self.slots = _csr_layout(np.concatenate([i[inner], i[row]]),
-                                                            np.concatenate([j[inner], i[row]]), self.shape)
-        self.c_shape = (k, held)
-        self.c_indptr, self.c_indices, self.c_slots = _csr_layout(i[self.out], j[self.out] - k, self.c_shape)
-
-    def __call__(self, w, h):
-        x = 0.5 * np.concatenate([w[:, 0], w[:, 1], w[:, 2]])
-        x = np.concatenate([x, x])
-        data = np.bincount(self.slots, weights=self.sign * x[self.pick], minlength=len(self.indices))
-        A = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
-        coupling = np.bincount(self.c_slots, weights=x[self.out], minlength=len(self.c_indices))
-        C = sp.csr_matrix((coupling, self.c_indices, self.c_indptr), shape=self.c_shape)
-        return A, C @ h[self.held]
-
-
 class _Chart:
     """One hemisphere of the stretch-energy iteration: the vertices that move (fixed at creation),
     the stereographic chart that views them, and the factor of its last step's matrix."""
@@ -468,7 +416,6 @@ class _Chart:
         self.I = np.flatnonzero(self.free)
         self.B = np.flatnonzero(~self.free)
         self.faces = np.flatnonzero(self.free[F].any(axis=1))
-        self.system = _ChartSystem(F[self.faces], self.free)
         self.factor = None
 
     def _refresh(self, S, F):
@@ -488,7 +435,11 @@ class _Chart:
         h = np.stack([x / den, y / den], axis=1)
         Fk = F[self.faces]
         sigma = solid_angles(S, Fk) / target[self.faces]
-        A, rhs = self.system(_cot(h, Fk) * sigma[:, None], h)
+        W = _edge_matrix(Fk, _cot(h, Fk) * sigma[:, None], n)
+        W.sum_duplicates()
+        L = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+        A = L[self.I][:, self.I].tocsr()
+        rhs = -(L[self.I][:, self.B] @ h[self.B])
         hI = None
         if self.factor is not None and self.factor.refactor(A):
             # the same moving vertices: an LDL^T factor is made again on its own analysis, at
