@@ -442,8 +442,9 @@ class _Chart:
         rhs = -(L[self.I][:, self.B] @ h[self.B])
         hI = None
         if self.factor is not None and self.factor.refactor(A):
-            # the same moving vertices: an LDL^T factor is made again on its own analysis, at
-            # about the cost of a few conjugate-gradient iterations
+            # the same moving vertices: an LDL^T factor is made again on its own analysis, an
+            # exact solve for less than the ~12 conjugate-gradient iterations (two solves each)
+            # that it replaces
             hI = self.factor.solve(rhs)
         elif self.factor is not None:
             with np.errstate(all="ignore"):

@@ -155,8 +155,8 @@ class LDL:
 
     def refactor(self, A) -> bool:
         """Factor A (k, k) in place of the matrix given, reusing its ordering and symbolic analysis
-        (about half the work of a new factor), if A has the same nonzero pattern; returns whether
-        it did (else the factor is unchanged)."""
+        (about 70 % of the time of a new factor), if A has the same nonzero pattern; returns
+        whether it did (else the factor is unchanged)."""
         U = sp.triu(A, format="csc")
         if not (np.array_equal(U.indptr, self._pattern[0]) and np.array_equal(U.indices, self._pattern[1])):
             return False
