@@ -245,7 +245,7 @@ class _Relaxer:
         self.is_mark = np.zeros(n, dtype=bool)
         self.is_mark[idx] = True
         self.idx = idx
-        color = coloring(F, n)  # vertices of one colour share no face: they move at once
+        self.color = color = coloring(F, n)  # vertices of one colour share no face: they move at once
         corners = np.concatenate([F, np.roll(F, -1, axis=1), np.roll(F, -2, axis=1)])  # (vertex, a, b)
         self.classes = []
         for c in range(color.max() + 1):
@@ -373,15 +373,16 @@ def _slerp(P, T, limit):
     return np.where((angle <= limit)[:, None], T, normalize(Q))
 
 
-def _unblocked(X, F, idx, target):
+def _unblocked(X, F, idx, target, color=None):
     """X (n, 3) after UNBLOCK_SWEEPS sweeps of `sphere.authalic.relax_areas` towards the face solid
     angles target (m,) (the map's before the warp), the landmarks idx held: slivers that stop the
-    flow, which the relaxation by the map's own one-rings (`_Relaxer`) does not open, reopen."""
+    flow, which the relaxation by the map's own one-rings (`_Relaxer`) does not open, reopen.
+    color (n,): the mesh's `foldfree.coloring`, if made already (the relaxer's)."""
     from ..sphere.authalic import relax_areas
 
     free = np.ones(len(X), dtype=bool)
     free[idx] = False
-    return relax_areas(X, F, target, UNBLOCK_SWEEPS, free)
+    return relax_areas(X, F, target, UNBLOCK_SWEEPS, free, color)
 
 
 def _flow(X, F, idx, T, relax, step_angle, ramp):
@@ -402,7 +403,7 @@ def _flow(X, F, idx, T, relax, step_angle, ramp):
         if len(history) > STALL and left > (1 - 1e-3) * history[-1 - STALL]:
             if unblocks == UNBLOCKS or left > UNBLOCK_BELOW:
                 break
-            X, history, unblocks = _unblocked(X, F, idx, areas), [], unblocks + 1
+            X, history, unblocks = _unblocked(X, F, idx, areas, relax.color), [], unblocks + 1
             continue
         Q = _slerp(P, T, step_angle)
         # the gnomonic displacement: normalize(P + D) is exactly Q

@@ -586,12 +586,13 @@ def _relax(S, F, target, sweep, active, backtracks=6):
     return S
 
 
-def relax_areas(S, F, target, sweeps: int, active=None) -> np.ndarray:
+def relax_areas(S, F, target, sweeps: int, active=None, color=None) -> np.ndarray:
     """S (n, 3), a fold-free map of F (m, 3), after `sweeps` sweeps of the vertex-by-vertex moves
     of `_relax` over the active vertices (n,) bool (default all) towards the face solid angles
     target (m,), all positive. No move folds a face, and the barrier of the energy reopens
-    slivers: what the landmark warp uses where they block its way."""
-    sweep = _sweep_order(F, foldfree.coloring(F, len(S)))
+    slivers: what the landmark warp uses where they block its way. color (n,): the vertex
+    colouring `foldfree.coloring(F, n)`, if the caller has made it already."""
+    sweep = _sweep_order(F, foldfree.coloring(F, len(S)) if color is None else color)
     active = np.ones(len(S), dtype=bool) if active is None else np.asarray(active, dtype=bool)
     for _ in range(sweeps):
         S = _relax(S, F, target, sweep, active)
