@@ -27,11 +27,11 @@ ND_MIN_SIZE unknowns), SuperLU in minimum degree and in the nested-dissection or
 (`sphere.sparse.Factor`), and cholespy's CHOLMOD; best of 3 (of 1 above 100k unknowns), for the
 armadillo, the armadillo split 4:1, igea and a geodesic sphere of 655k vertices.
 Run: python bench/embed.py [--quick] [--full] [--only NAMES] [--methods NAMES] [--runs K]
-[--no-scaling] [--angle-floor] [--shuffled] [--factors] (--quick: no igea nor the split armadillo, sizes to 100k; --full:
-also the area map at 500k vertices, which takes minutes; --only: part 1 only for the meshes whose
-name contains one of the comma-separated words, "none" for no mesh; --methods: comma-separated
-subset of the methods; --runs: runs at 50k for the median, default 3; --angle-floor: part 3 alone;
---shuffled: part 4 alone; --factors: part 5 alone).
+[--no-scaling] [--angle-floor] [--shuffled] [--factors] (--quick: no igea nor the split armadillo,
+sizes to 100k; --full: also the area map at 500k vertices, which takes minutes; --only: part 1 only
+for the meshes whose name contains one of the comma-separated words, "none" for no mesh; --methods:
+comma-separated subset of the methods; --runs: runs at 50k for the median, default 3;
+--angle-floor: part 3 alone; --shuffled: part 4 alone; --factors: part 5 alone).
 """
 
 from __future__ import annotations
@@ -273,7 +273,7 @@ def bench_factors(runs=3):
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from multimorph.sphere.sparse import LDL, nested_dissection, restrict
+    from multimorph.sphere.sparse import LDL, Factor, nested_dissection, restrict
 
     print(f"factor seconds of half a mesh's graph Laplacian (best of {runs}; of 1 above 100k unknowns)")
     print(f"{'mesh':20s} {'unknowns':>8s} {'LDL':>7s} {'SuperLU md':>10s} {'SuperLU nd':>10s} {'cholespy':>8s}")
@@ -291,8 +291,8 @@ def bench_factors(runs=3):
         low = sp.tril(A).tocoo()
         solvers = {
             "ldl": lambda: LDL(A),
-            "md": lambda: spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                    options={"SymmetricMode": True}),
+            "md": lambda: Factor(A),
+            # Factor takes the order only from ND_MIN_SIZE unknowns: its call, at every size
             "nd": lambda: spla.splu(A[order][:, order].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
                                     options={"SymmetricMode": True}),
             "cholespy": lambda: cholespy.CholeskySolverD(len(I), low.row.astype(np.int32), low.col.astype(np.int32),
