@@ -23,7 +23,8 @@ candidate is accepted only as far as `foldfree.largest_safe_step` allows: no fol
 Faces the step left far from their share, or that nearly stopped it, get vertex-by-vertex Newton
 moves on sum t (σ + 1/σ) (σ = area ratio, t = target area), whose 1/σ term is a barrier: such a
 move never folds a face. What the stretch steps leave is mostly a checkerboard between
-neighbouring faces; sweeps of the same moves over all vertices finish it.
+neighbouring faces, and its slivers cut the next steps short: near the goal a sweep of the same
+moves over all vertices follows each iteration, and sweeps finish it.
 """
 
 from __future__ import annotations
@@ -56,6 +57,9 @@ MARGIN = (0.02, 0.1)
 POLISH_MOVES = 1_000_000
 # sweeps over all vertices after a stretch step that gained little
 UNBLOCK_SWEEPS = 3
+# near the goal, sweeps over all vertices follow each iteration of the stretch steps while a sweep
+# gains at least this share of the iteration's log gain (a sweep costs about half an iteration)
+SWEEP_PARITY = 0.5
 # at most this many global Newton steps once the sweeps stall, starting with this Levenberg damping
 NEWTON_STEPS = 15
 NEWTON_DAMPING = 1e-3
@@ -764,6 +768,23 @@ def _starts(V, F, H, twin, target, order, name, failures):
         yield (S if blend == 0.0 else _balanced(S, F, target, axis, name)), axis
 
 
+def _sweep_while_paying(S, F, target, sweep, d, ratio, tol):
+    """Sweeps (`_relax`) over all vertices of S (n, 3), whose distortion is d, as long as each
+    leaves at most `ratio` of the distortion before it and the distortion is above tol; a sweep
+    that does not lower it is dropped. Returns (S, its distortion)."""
+    everyone = np.ones(len(S), dtype=bool)
+    while d > tol:
+        S_new = _relax(S, F, target, sweep, everyone)
+        d_new = _distortion(S_new, F, target)
+        if not d_new < d:
+            break
+        paid = d_new <= ratio * d
+        S, d = S_new, d_new
+        if not paid:
+            break
+    return S, d
+
+
 def _even_out(S, F, target, axis, order, sweep, tol, max_iter, advance):
     """The stretch steps and the final sweeps from the fold-free map S (n, 3), charts first centred
     on +-axis; advance(d) is told the distortion as it falls. Returns (S, its distortion)."""
@@ -815,6 +836,11 @@ def _even_out(S, F, target, axis, order, sweep, tol, max_iter, advance):
             for _ in range(UNBLOCK_SWEEPS):
                 S = _relax(S, F, target, sweep, np.ones(n, dtype=bool))
             d = _distortion(S, F, target)
+        elif tol < d < FAR:
+            # near the goal, a sweep over all vertices after each iteration: it clears the
+            # slivers that cut the next chart steps short (armadillo split 4:1: 18 steps instead
+            # of 28), and it goes on while it gains as much as SWEEP_PARITY of the iteration did
+            S, d = _sweep_while_paying(S, F, target, sweep, d, (d / d_start) ** SWEEP_PARITY, tol)
         # far from the goal a slow gain still pays (lion-08 from its conformal start: 1-3 % an
         # iteration); near it, three such iterations in a row end the steps
         stalled = stalled + 1 if d > (SLOW_GAIN if d > FAR else STALL_GAIN) * d_start else 0
