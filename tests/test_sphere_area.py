@@ -235,7 +235,7 @@ def test_a_conformal_start_flattened_on_its_limbs_is_passed_over_without_untangl
     C, _ = conformal_map(V, F)
     assert np.mean(np.linalg.det(C[F]) <= authalic.foldfree._min_det(F)) > 0.3
     with pytest.raises(MeshTopologyError, match="conformal map is degenerate on too many faces"):
-        authalic._conformal_start(V, F, "pin")
+        authalic._conformal_start(V, F, "pin", authalic.foldfree.coloring(F, len(V)))
     assert not untangled
 
 

@@ -670,16 +670,17 @@ def _newton_step(S, F, target, damping, order=None, tries=8):
     return S, damping
 
 
-def _conformal_start(V, F, name):
+def _conformal_start(V, F, name, color):
     """The conformal map, untangled, as a start where no band map could be untangled (lion-08; see
     tests/test_sphere_area.py); its axis is that of its poles. Returns (S, axis). MeshTopologyError
-    where it cannot be untangled, at once where it is `_too_flat` (conformal maps of long limbs)."""
+    where it cannot be untangled, at once where it is `_too_flat` (conformal maps of long limbs).
+    color (n,): `foldfree.coloring(F, n)`."""
     from .conformal import conformal_map
 
     S, info = conformal_map(V, F)
     if _too_flat(S, F):
         raise MeshTopologyError(f"{name}: the conformal map is degenerate on too many faces to start from")
-    S = foldfree.untangle(S, F, name=name)
+    S = foldfree.untangle(S, F, name=name, color=color)
     pole = info.get("north", info.get("puncture"))
     axis = S[pole] if pole is not None else np.array([0.0, 0.0, 1.0])
     return S, axis / np.linalg.norm(axis)
@@ -739,33 +740,34 @@ def _distortion(S, F, target):
     return float(np.mean(np.abs(np.log(solid_angles(S, F) / target))))
 
 
-def _balanced(S, F, target, axis, name):
+def _balanced(S, F, target, axis, name, color):
     """S rebalanced along `axis` and untangled (`_rebalance`): latitudes spaced partly by u (or
     conformally) leave the shape's thick and thin parts with the wrong shares along the axis,
     which no local step redistributes (its steps stop just short of folding faces: untangling
     lifts those off zero; where it cannot, S stays as it was, which the stretch steps then even
     out)."""
     try:
-        return foldfree.untangle(_rebalance(S, F, target, axis), F, name=name)
+        return foldfree.untangle(_rebalance(S, F, target, axis), F, name=name, color=color)
     except MeshTopologyError:
         return S
 
 
-def _starts(V, F, H, twin, target, order, name, failures):
+def _starts(V, F, H, twin, target, order, name, failures, color):
     """Starting maps (S (n, 3), axis (3,)), lazily, in the order they are tried: the band maps of
     BLENDS that untangle, then the conformal map, then the band maps of RETRY_BLENDS. H, twin: the
-    mesh's half-edges (`_check_mesh`). Why a start failed is appended to the list `failures`."""
+    mesh's half-edges (`_check_mesh`); color (n,): `foldfree.coloring(F, n)`. Why a start failed
+    is appended to the list `failures`."""
     for blend in BLENDS + ("conformal",) + RETRY_BLENDS:
         try:
             if blend == "conformal":
-                S, axis = _conformal_start(V, F, name)
+                S, axis = _conformal_start(V, F, name, color)
             else:
-                S = foldfree.untangle(_band_map(V, F, H, twin, blend, order), F, name=name)
+                S = foldfree.untangle(_band_map(V, F, H, twin, blend, order), F, name=name, color=color)
                 axis = S[np.argmax(S[:, 2])]
         except MeshTopologyError as exc:
             failures.append(exc)
             continue
-        yield (S if blend == 0.0 else _balanced(S, F, target, axis, name)), axis
+        yield (S if blend == 0.0 else _balanced(S, F, target, axis, name, color)), axis
 
 
 def _sweep_while_paying(S, F, target, sweep, d, ratio, tol):
@@ -889,7 +891,7 @@ def _too_flat(S, F) -> bool:
     return bool(np.mean(foldfree.orientation(S, F) <= foldfree._min_det(F)) > START_MAX_FLAT)
 
 
-def _given(S, F, name, failures, fallback):
+def _given(S, F, name, failures, fallback, color):
     """The start S (n, 3) untangled, with the z axis, as the only item of a generator, or nothing
     where it cannot be untangled (why is appended to the list `failures`). With fallback, a start
     that is `_too_flat` is passed over at once."""
@@ -897,7 +899,7 @@ def _given(S, F, name, failures, fallback):
         failures.append(MeshTopologyError(f"{name}: the starting map is degenerate on too many faces"))
         return
     try:
-        yield foldfree.untangle(S, F, name=name), np.array([0.0, 0.0, 1.0])
+        yield foldfree.untangle(S, F, name=name, color=color), np.array([0.0, 0.0, 1.0])
     except MeshTopologyError as exc:
         failures.append(exc)
 
@@ -927,16 +929,18 @@ def area_map(V, F, S0=None, progress=None, tol=TOLERANCE, max_iter=MAX_ITERATION
     target = 4.0 * np.pi * area / area.sum()
     order = nested_dissection(V, F) if n >= ND_MIN_SIZE else None
     failures = []
-    starts = _starts(V, F, H, twin, target, order, name, failures)
+    # one vertex colouring for the sweeps and every untangling
+    color = foldfree.coloring(F, n)
+    starts = _starts(V, F, H, twin, target, order, name, failures, color)
     if S0 is not None:
         S = np.asarray(S0, dtype=np.float64)
         if S.shape != (n, 3) or not np.all(np.isfinite(S)) or np.any(np.linalg.norm(S, axis=1) == 0):
             raise ValueError(f"{name}: S0 must be finite and nonzero, of shape ({n}, 3)")
-        given = _given(S, F, name, failures, fallback)
+        given = _given(S, F, name, failures, fallback, color)
         starts = itertools.chain(given, starts) if fallback else given
     report = (lambda f: None) if progress is None else progress
     report(0.0)
-    sweep = _sweep_order(F, foldfree.coloring(F, n))
+    sweep = _sweep_order(F, color)
     best, shown, runs = None, [0.0], 0
 
     def advance(d, d0):

@@ -186,15 +186,14 @@ def _min_det(F):
     return 1e-12 * 8.0 * np.pi / len(F)
 
 
-def _kernel_pass(S, F, free, sweeps):
-    """Move free vertices into the kernels of their one-rings, colour by colour (neighbours
-    fixed). det(x, b, c) = x . (b x c) is linear in x, so each face around x is a half-space
-    x . n_f > 0; x steps along the sum of the unit normals of the faces it violates (a perceptron
-    step), by the trial length that most raises its worst margin, and only if it does. Returns
-    the new S."""
+def _kernel_pass(S, F, free, sweeps, color):
+    """Move free vertices into the kernels of their one-rings, colour by colour (color (n,):
+    `coloring`; neighbours fixed). det(x, b, c) = x . (b x c) is linear in x, so each face around
+    x is a half-space x . n_f > 0; x steps along the sum of the unit normals of the faces it
+    violates (a perceptron step), by the trial length that most raises its worst margin, and only
+    if it does. Returns the new S."""
     S = S.copy()
     n = len(S)
-    color = coloring(F, n)
     eps = _min_det(F)
     Fc = np.concatenate([F, np.roll(F, -1, axis=1), np.roll(F, -2, axis=1)])  # face seen from each corner
     for _ in range(sweeps):
@@ -281,7 +280,7 @@ def _filled(region, A):
     return filled
 
 
-def untangle(S, F, weights=None, max_rounds=12, name="map"):
+def untangle(S, F, weights=None, max_rounds=12, name="map", color=None):
     """Remove the folds of a sphere map S (n, 3) of F (m, 3) by local repairs, returning a map whose
     every face is positively oriented. The vertices of folded faces are first moved into the
     kernel of their one-rings; what stays folded is re-embedded, together with a growing band of
@@ -289,7 +288,8 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
     symmetric (n, n) matrix of positive edge weights for that embedding (default: uniform); weights
     that follow the map's local stretch keep anisotropic regions from folding at their rim.
     Raises MeshTopologyError if the folds cannot be removed while at most half of the vertices
-    are moved, or once larger regions keep folding more faces (GIVE_UP_ROUNDS, GIVE_UP_GROWTH)."""
+    are moved, or once larger regions keep folding more faces (GIVE_UP_ROUNDS, GIVE_UP_GROWTH).
+    color (n,): the vertex colouring `coloring(F, n)`, if the caller has made it already."""
     S = _normalize(np.asarray(S, dtype=np.float64))
     F = np.asarray(F, dtype=np.int64)
     n = len(S)
@@ -299,7 +299,9 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
         return S
     free = np.zeros(n, dtype=bool)
     free[F[bad]] = True
-    S = _kernel_pass(S, F, free, sweeps=50)
+    # one colouring for every kernel pass (73 ms at 58k vertices)
+    color = coloring(F, n) if color is None else color
+    S = _kernel_pass(S, F, free, sweeps=50, color=color)
     bad = orientation(S, F) <= eps
     if not bad.any():
         return S
@@ -317,7 +319,7 @@ def untangle(S, F, weights=None, max_rounds=12, name="map"):
         if not bad_t.any():
             return T
         # a rim that is not convex can fold a few faces next to it: try the kernel pass there
-        T2 = _kernel_pass(T, F, np.isin(np.arange(n), F[bad_t]), sweeps=10)
+        T2 = _kernel_pass(T, F, np.isin(np.arange(n), F[bad_t]), sweeps=10, color=color)
         bad_t2 = orientation(T2, F) <= eps
         if not bad_t2.any():
             return T2
