@@ -170,8 +170,9 @@ def test_frame_times_include_both_ends():
     t = k.frame_times(30)
     assert len(t) == 61 and t[0] == 0.5 and abs(t[-1] - 2.5) < 1e-12
     assert np.allclose(np.diff(t), 1 / 30)
-    with pytest.raises(MultimorphError, match="frame rate"):
-        k.frame_times(0)
+    for fps in (0, -30, np.nan, 1e4):  # the bounds of every video and baked export (check_frame_rate)
+        with pytest.raises(MultimorphError, match="keyframes: the frame rate must be above 0 and at most 1000"):
+            k.frame_times(fps)
     # a mistaken time ran animate for days (1e6 s), or overflowed (1e308 s: OverflowError)
     from multimorph.animate.keyframes import MAX_FRAMES
 

@@ -163,17 +163,16 @@ class Keyframes:
         return w[0] if t.ndim == 0 else w
 
     def frame_times(self, fps: float) -> np.ndarray:
-        """(T,) times of the frames of a video at fps frames per second: start + i / fps for
-        i = 0 .. round(duration * fps), so both the first and the last key are frames."""
+        """(T,) times of the frames of a video at fps frames per second (`check_frame_rate`): start
+        + i / fps for i = 0 .. round(duration * fps), so both the first and the last key are frames."""
         self.check_playable()
-        if not (np.isfinite(fps) and fps > 0):
-            raise MultimorphError(f"keyframes: the frame rate must be a positive number, got {fps}")
+        fps = check_frame_rate(fps, "keyframes")
         frames = self.duration * fps + 1  # may be inf for keys 1e308 s apart
         if not frames <= MAX_FRAMES + 0.5:
             raise MultimorphError(f"keyframes: {self.duration:g} s at {fps:g} fps would be {frames:.0f} frames, more than "
                                   f"the {MAX_FRAMES} allowed; shorten the animation or lower the frame rate")
         count = int(round(self.duration * fps)) + 1
-        return self.start + np.arange(count) / float(fps)
+        return self.start + np.arange(count) / fps
 
 
 def smooth_tangents(times: np.ndarray, weights: np.ndarray) -> np.ndarray:
