@@ -21,6 +21,8 @@ grid is moved onto the creases before the shapes are placed on it:
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -139,8 +141,14 @@ def _near_pairs(tree, chord, A, B):
     most half of it; every point of a short arc is within its half chord (times 1 + its sagitta)
     of its midpoint."""
     reach = 1.01 * 1.5 * chord + 1e-12
-    pairs = tree.sparse_distance_matrix(cKDTree(normalize(A + B)), reach, output_type="ndarray")
-    return pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    # a ball search per arc: a fifth of the time of sparse_distance_matrix between two trees,
+    # which also measures every pair's distance
+    near = tree.query_ball_point(normalize(A + B), reach, return_sorted=False)
+    count = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+    edge = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(count.sum()))
+    arc = np.repeat(np.arange(len(near)), count)
+    order = np.lexsort((arc, edge))  # in one order, whatever the tree's
+    return edge[order], arc[order]
 
 
 def _crossings(GS, ends, A, B):
