@@ -299,7 +299,7 @@ def untangle(S, F, weights=None, max_rounds=12, name="map", color=None):
         return S
     free = np.zeros(n, dtype=bool)
     free[F[bad]] = True
-    # one colouring for every kernel pass (73 ms at 58k vertices)
+    # one colouring for every kernel pass (60-70 ms at 58k vertices)
     color = coloring(F, n) if color is None else color
     S = _kernel_pass(S, F, free, sweeps=50, color=color)
     bad = orientation(S, F) <= eps
