@@ -152,7 +152,7 @@ class _Factor:
     with partial pivoting if cholespy is missing). The chart matrices are definite only up to
     round-off on meshes with near-degenerate faces, where a factor without pivoting can lose the
     solution: its first solve is verified, and if the residual is not small the matrix is factored
-    by cholespy instead."""
+    by cholespy instead, or by SuperLU with partial pivoting where cholespy finds it not definite."""
 
     def __init__(self, A, order=None):
         self._A = A.tocsr()
@@ -170,11 +170,15 @@ class _Factor:
         try:
             import cholespy
         except ImportError:  # pragma: no cover - cholespy is optional
-            self._lu = sla.splu(self._A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+            self._pivoted()
             return
         low = sp.tril(self._A).tocoo()
         self._chol = cholespy.CholeskySolverD(self.n, low.row.astype(np.int32), low.col.astype(np.int32),
                                               low.data.astype(np.float64), cholespy.MatrixType.COO)
+
+    def _pivoted(self):
+        """SuperLU with partial pivoting, for what cholespy cannot factor."""
+        self._lu = sla.splu(self._A.tocsc(), permc_spec="MMD_AT_PLUS_A")
 
     def refactor(self, A) -> bool:
         """Factor A (k, k) in place of the matrix given, if this is an LDL^T factor and A has the
@@ -203,8 +207,8 @@ class _Factor:
             try:
                 self._cholesky()
             except ValueError:
-                # not definite in floating point, which cholespy refuses: LU with partial pivoting
-                self._lu = sla.splu(self._A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+                # not definite in floating point, which cholespy refuses
+                self._pivoted()
             if self._chol is None:
                 return self._lu.solve(B)
         X = np.zeros_like(B)
